@@ -20,3 +20,5 @@ bench: setup
 	@$(PY) -m benchmarks.scott
 	@$(PY) -m benchmarks.cold_start
 	@$(PY) -m benchmarks.replicas
+	@$(PY) -m benchmarks.faults
+	@$(PY) -m benchmarks.load

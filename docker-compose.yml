@@ -3,20 +3,49 @@
 #   docker compose up                     router + services + the edge VLM site (bundled model)
 #   SCOTT_VLM_CLOUD_URL=... SCOTT_VLM_CLOUD_MODEL=... SCOTT_VLM_API_KEY=... docker compose --profile cloud up
 #                                         + a cloud VLM site; `scott-dt vlm use cloud` switches to it
+#   python -m deploy.secure && docker compose --env-file pki/secure.env --profile secure up
+#                                         the secure profile: TLS, client certificates, access control
 name: scott-dt
 services:
+  keys:
+    image: scott-dt:${SCOTT_DT_VERSION:-latest}
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+    user: '0'
+    command: [python, -m, deploy.secure.install]
+    environment:
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key', '${SCOTT_DT_COMPOSE_PKI:-./deploy/no-pki}:/run/pki-src:ro', 'pki-router:/run/pki/router',
+      'pki-rest:/run/pki/rest', 'pki-gainmap:/run/pki/gainmap', 'pki-solver:/run/pki/solver', 'pki-heatmap:/run/pki/heatmap',
+      'pki-robot:/run/pki/robot', 'pki-planner:/run/pki/planner', 'pki-modelserver:/run/pki/modelserver', 'pki-vlm:/run/pki/vlm',
+      'pki-ros2:/run/pki/ros2', 'pki-web:/run/pki/web']
+    restart: 'no'
   router:
     image: ${ZENOH_IMAGE:-eclipse/zenoh:1.10.1}
-    command: [-c, /etc/zenoh/zenohd.json5]
-    volumes: ['./deploy/zenohd.json5:/etc/zenoh/zenohd.json5:ro']
-    ports: ['7447:7447', '8000:8000']
+    command: [-c, '${SCOTT_DT_COMPOSE_ROUTER_CONFIG:-/etc/zenoh/zenohd.json5}']
+    volumes: ['./deploy/zenohd.json5:/etc/zenoh/zenohd.json5:ro', 'pki-router:/etc/scott-dt/pki:ro']
+    ports: ['7447:7447', '127.0.0.1:8000:8000']
+    depends_on:
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
-      test: [CMD, wget, -q, -O, /dev/null, 'http://127.0.0.1:8000/@/*/router']
+      test: [CMD, wget, -q, -O, /dev/null, 'http://127.0.0.1:${SCOTT_DT_COMPOSE_ADMIN_PORT:-8000}/@/*/router']
       interval: 10s
       timeout: 5s
       retries: 3
       start_period: 30s
+  rest:
+    image: ${ZENOH_IMAGE:-eclipse/zenoh:1.10.1}
+    command: [-c, /etc/scott-dt/pki/zenoh-compose.json5]
+    volumes: ['pki-rest:/etc/scott-dt/pki:ro']
+    network_mode: service:router
+    depends_on:
+      router:
+        condition: service_healthy
+    restart: unless-stopped
+    profiles: [secure]
   gainmap:
     image: scott-dt:${SCOTT_DT_VERSION:-latest}
     build:
@@ -24,12 +53,17 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.gainmap]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_DT_BACKEND: model
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-gainmap:/etc/scott-dt/pki:ro', 'dt-cache:/var/cache/scott-dt']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, gainmap]
@@ -37,19 +71,24 @@ services:
       timeout: 5s
       retries: 3
       start_period: 30s
-    volumes: ['dt-cache:/var/cache/scott-dt']
-  solver:
+  solver-1:
     image: scott-dt:${SCOTT_DT_VERSION:-latest}
     build:
       context: .
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.solver]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+      SCOTT_DT_INSTANCE: solver-1
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-solver:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, solver]
@@ -57,8 +96,31 @@ services:
       timeout: 5s
       retries: 3
       start_period: 30s
-    deploy:
-      replicas: 2
+  solver-2:
+    image: scott-dt:${SCOTT_DT_VERSION:-latest}
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+    command: [python, -m, services.solver]
+    environment:
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
+      SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+      SCOTT_DT_INSTANCE: solver-2
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-solver:/etc/scott-dt/pki:ro']
+    depends_on:
+      router:
+        condition: service_healthy
+      keys:
+        condition: service_completed_successfully
+    restart: unless-stopped
+    healthcheck:
+      test: [CMD, python, -m, services.healthcheck, solver]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 30s
   heatmap:
     image: scott-dt:${SCOTT_DT_VERSION:-latest}
     build:
@@ -66,11 +128,16 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.heatmap]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-heatmap:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, heatmap]
@@ -85,12 +152,17 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.robot]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_DT_ROBOTS: r1,r2
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-robot:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, robot]
@@ -105,15 +177,20 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.planner]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_DT_METHOD: dpwastar
       SCOTT_DT_JOB_WORKERS: '16'
       SCOTT_VLM_ORDER: ${SCOTT_VLM_ORDER:-edge,cloud}
       SCOTT_DT_STATE_DIR: /var/lib/scott-dt
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-planner:/etc/scott-dt/pki:ro', 'planner-state:/var/lib/scott-dt']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, planner]
@@ -121,7 +198,6 @@ services:
       timeout: 5s
       retries: 3
       start_period: 30s
-    volumes: ['planner-state:/var/lib/scott-dt']
   modelserver:
     image: scott-dt:${SCOTT_DT_VERSION:-latest}
     build:
@@ -129,12 +205,17 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.modelserver]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_MODEL_HOST: 0.0.0.0
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-modelserver:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, modelserver]
@@ -149,13 +230,18 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.vlm]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_VLM_SITE: edge
       SCOTT_VLM_URL: http://modelserver:8080/v1
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-vlm:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, vlm]
@@ -170,13 +256,18 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.ros2]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_ROS2_CONVENTIONS: bridge,rmw_zenoh
       SCOTT_DT_ROBOTS: r1,r2
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-ros2:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, ros2]
@@ -191,14 +282,19 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.web]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_DT_ROBOTS: r1,r2
       SCOTT_DT_WEB_HOST: 0.0.0.0
       SCOTT_DT_WEB_URL: http://localhost:8088/
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-web:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, web]
@@ -214,16 +310,21 @@ services:
       dockerfile: deploy/Dockerfile
     command: [python, -m, services.vlm]
     environment:
-      SCOTT_DT_CONNECT: tcp/router:7447
+      SCOTT_DT_CONNECT: ${SCOTT_DT_COMPOSE_CONNECT:-tcp/router:7447}
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_VLM_SITE: cloud
       SCOTT_VLM_VISION: 'true'
+      SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}
+      SCOTT_DT_SERVICE_KEY_FILE: /var/lib/scott-dt-key/service.key
       SCOTT_VLM_URL: ${SCOTT_VLM_CLOUD_URL:-https://api.openai.com/v1}
       SCOTT_VLM_MODEL: ${SCOTT_VLM_CLOUD_MODEL:-gpt-4o}
       SCOTT_VLM_API_KEY: ${SCOTT_VLM_API_KEY:-}
+    volumes: ['service-key:/var/lib/scott-dt-key:ro', 'pki-vlm:/etc/scott-dt/pki:ro']
     depends_on:
       router:
         condition: service_healthy
+      keys:
+        condition: service_completed_successfully
     restart: unless-stopped
     healthcheck:
       test: [CMD, python, -m, services.healthcheck, vlm]
@@ -235,3 +336,15 @@ services:
 volumes:
   dt-cache: {}
   planner-state: {}
+  service-key: {}
+  pki-router: {}
+  pki-rest: {}
+  pki-gainmap: {}
+  pki-solver: {}
+  pki-heatmap: {}
+  pki-robot: {}
+  pki-planner: {}
+  pki-modelserver: {}
+  pki-vlm: {}
+  pki-ros2: {}
+  pki-web: {}

@@ -14,7 +14,6 @@ from pathlib import Path
 
 from client.cli import parse_point
 from common.errors import InputError
-from common.files import read_json_file
 from common.propagation import BACKENDS
 
 EXPORT_FORMATS = ("ros",)
@@ -197,6 +196,8 @@ def _out_path(text: str, suffixes: tuple[str, ...]) -> Path:
 
 def _load_results(path: str) -> list[dict]:
     """Planner results from `scott-dt solve --json`: one object or a list of them."""
+    from common.files import read_json_file
+
     data = read_json_file(path, "bad_result", "result file")
     results = data if isinstance(data, list) else [data]
     for r in results:

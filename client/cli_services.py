@@ -10,7 +10,7 @@ from pathlib import Path
 from client.cli import add_connect_flags, add_method_flags, add_point_flags, console_for_tables, method_params
 from common import keys, methods
 from client.follow import follow, job_key
-from common.errors import InputError, Timeout, from_reply_error
+from common.errors import InputError, ScottError, Timeout, from_reply_error
 
 
 def register(sub) -> None:
@@ -51,6 +51,9 @@ def register(sub) -> None:
                         "from SCOTT_VLM_API_KEY or the file in SCOTT_VLM_API_KEY_FILE")
     p.add_argument("--vlm-cloud-model", default=os.environ.get("SCOTT_VLM_CLOUD_MODEL"),
                    help="the cloud site's model name (env SCOTT_VLM_CLOUD_MODEL)")
+    p.add_argument("--secure", action="store_true",
+                   help="the secure profile (docs/SECURITY.md): the router on TLS with client certificates and "
+                        "access control; certificates in <state dir>/pki, clients pass --config <pki>/client/zenoh.json5")
     p.set_defaults(func=cmd_up)
 
 
@@ -166,18 +169,23 @@ def cmd_status(args) -> int:
     from client.zenoh_client import Client
 
     with Client(args.connect, config=args.config) as client:
-        rows = client.status()
+        rows = with_launcher_states(client.status(), launcher_children(client))
         config = client.get_one(keys.VLM_CONFIG) if any(r["service"] == "planner" for r in rows) else None
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     from rich.table import Table
 
-    table = Table("service", "instance", "version", "uptime", "host:pid", "scene", "details", box=None)
+    table = Table("service", "instance", "state", "version", "uptime", "host:pid", "scene", "details", box=None)
     for r in rows:
         d = dict(r.get("details", {}))
-        where = f"{d.pop('host', '?')}:{d.pop('pid', '?')}"
-        table.add_row(r["service"], r["instance"], r.get("version", "?"),
+        where = f"{d.pop('host', '?')}:{d.pop('pid', r.get('pid') or '?')}"
+        state = r.get("state", "up")
+        shown = f"[red]{state}[/]" if state in ("frozen", "not answering", "restarting") else state
+        if r.get("last_fault"):
+            f = r["last_fault"]
+            shown += f" (last: {f['fault']}" + (f" {f['silent_s']:g} s" if "silent_s" in f else "") + ")"
+        table.add_row(r["service"], r["instance"], shown, r.get("version", "?"),
                       f"{r['uptime_s']:.0f} s" if "uptime_s" in r else "?", where, str(d.pop("scene", "")),
                       " ".join(f"{k}={_short(v)}" for k, v in d.items()))
     console = console_for_tables()
@@ -185,6 +193,42 @@ def cmd_status(args) -> int:
     if config:
         print_vlm(config, [r for r in rows if r["service"] == "vlm"])
     return 0
+
+
+def launcher_children(client, timeout: float = 2.0) -> list[dict]:
+    """The launcher's view of its children (`get dt/launcher/status`); [] where no launcher answers
+    (compose, or a service started by hand)."""
+    from common.keys import LAUNCHER_STATUS
+
+    try:
+        return client.get_one(LAUNCHER_STATUS, timeout=timeout).get("children", [])
+    except ScottError:
+        return []
+
+
+def with_launcher_states(rows: list[dict], children: list[dict]) -> list[dict]:
+    """Status rows with a `state`: the launcher's where it knows the instance (up, starting, frozen,
+    restarting, with restarts and the last fault), else `up` for an instance that answered its health
+    get and `not answering` for a live token without an answer; the launcher's children that hold no
+    live token (frozen, restarting) are added.
+
+    >>> rows = [{"service": "solver", "instance": "solver-1", "version": "1"}, {"service": "solver",
+    ...         "instance": "solver-2"}]
+    >>> kids = [{"service": "solver", "instance": "solver-3", "state": "frozen", "restarts": 1, "frozen": 1,
+    ...          "last_fault": {"fault": "frozen", "silent_s": 6.1}}]
+    >>> [(r["instance"], r["state"]) for r in with_launcher_states(rows, kids)]
+    [('solver-1', 'up'), ('solver-2', 'not answering'), ('solver-3', 'frozen')]
+    """
+    known = {(c["service"], c["instance"]): c for c in children}
+    out = []
+    for r in rows:
+        c = known.pop((r["service"], r["instance"]), None)
+        state = "up" if "version" in r else "not answering"
+        if c is not None:
+            state = c["state"] if c["state"] != "up" or state == "up" else state
+            r = {**r, "restarts": c["restarts"], "frozen": c["frozen"], "last_fault": c["last_fault"]}
+        out.append({**r, "state": state})
+    return out + [dict(c) for c in known.values() if c["state"] != "up"]
 
 
 def _short(v) -> str:
@@ -202,7 +246,12 @@ def cmd_up(args) -> int:
     if bool(args.vlm_cloud_url) != bool(args.vlm_cloud_model):
         raise InputError("bad_param", "a cloud VLM site needs both --vlm-cloud-url and --vlm-cloud-model")
     cloud = {"url": args.vlm_cloud_url, "model": args.vlm_cloud_model} if args.vlm_cloud_url else None
-    return run_forever(Launcher(args.scene, args.listen, args.log_dir, replicas, cloud=cloud))
+    launcher = Launcher(args.scene, args.listen, args.log_dir, replicas, cloud=cloud, secure=args.secure)
+    if launcher.pki is not None:
+        print(f"secure profile: router on {launcher.listen} (mutual TLS, access control); certificates in "
+              f"{launcher.pki.root}/\n  operators: --connect {launcher.connect} --config {launcher.pki.config('operator')}"
+              f"\n  clients:   --connect {launcher.connect} --config {launcher.pki.config('client')}")
+    return run_forever(launcher)
 
 
 # -- vlm ------------------------------------------------------------------

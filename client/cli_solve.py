@@ -44,12 +44,12 @@ def _map_argument(p: argparse.ArgumentParser) -> None:
 
 def cmd_solve(args) -> int:
     from common.dtmap import load_map, normalized_threshold
-    from common.focus import load_focus
     from common.planners import PlanRequest, plan
 
     gmap = load_map(args.map)
     G = normalized_threshold(gmap, args.gain, "norm") if args.gain is not None \
         else normalized_threshold(gmap, args.gain_db, "db")
+    from common.focus import load_focus
     focus = tuple(load_focus(args.focus)) if args.focus else None
     res = plan(gmap, args.method, PlanRequest(args.start, args.goal, G, focus=focus, params=method_params(args)))
     if args.json:

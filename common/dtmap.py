@@ -20,6 +20,14 @@ backend, its parameters such as Sionna's sample count and version, the scene's c
 hash), and maps are cached under $SCOTT_DT_CACHE (default ~/.cache/scott-dt) keyed by
 exactly that record.  A scene update remakes the map the way the current one was made
 (`updated_gainmap`), unless told otherwise.
+
+The cache never stands in the way of a map: a damaged entry (truncated, corrupt) is logged,
+removed and recomputed; a write that fails (a full disk) leaves no file, half or whole, is logged
+as an error, and the computed map is returned all the same (served from memory).  The cache is
+bounded per scene: at most CACHE_MAPS_PER_SCENE maps and CACHE_BYTES_PER_SCENE bytes (env
+SCOTT_DT_CACHE_MAPS, SCOTT_DT_CACHE_MB), the least recently used removed first.  A damaged
+shipped map (common/data/<scene>.npz) is logged as an error and replaced by the model
+backend's map of the scene: the service starts on a worse map rather than not at all.
 """
 
 from __future__ import annotations
@@ -27,20 +35,27 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import logging
 import os
 import re
+import time
 from pathlib import Path
 
 import numpy as np
 
 from common.errors import InputError
 from common.gainmap import GAIN_STEP, GainMap, normalize_db
+from common.mapfiles import load_gainmap
 from common.propagation import BACKENDS
 from common.scenes import Scene, bundled_scenes, load_scene
 
 DATA_DIR = Path(__file__).parent / "data"
 NORMALIZATION_PERCENTILES = (1.0, 99.0)
 CACHE_FORMAT = 2  # bump when a backend's output changes for the same inputs (2: maps carry `source`)
+CACHE_MAPS_PER_SCENE = 32
+CACHE_BYTES_PER_SCENE = 256 << 20
+STALE_TEMP_S = 3600.0  # a temporary file this old is a writer that died mid-write
+log = logging.getLogger("scott-dt")
 
 
 def normalization(gain_db: np.ndarray, free: np.ndarray) -> dict:
@@ -157,7 +172,7 @@ def cache_path(scene: Scene, backend: str = "model", samples: int | None = None,
 
 def cached_gainmap(scene: Scene, backend: str = "model", *, samples: int | None = None,
                    cache_dir=None) -> GainMap | None:
-    """The cached map, or None when there is none (a damaged entry counts as none).
+    """The cached map, or None when there is none; a damaged entry is logged, removed and counts as none.
 
     >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as cache:
@@ -167,25 +182,86 @@ def cached_gainmap(scene: Scene, backend: str = "model", *, samples: int | None 
     (None, True)
     """
     path = cache_path(scene, backend, samples, cache_dir)
-    if path.is_file():
-        try:
-            return GainMap.load(path)
-        except InputError:
-            pass  # recomputed and overwritten by gainmap_for_scene
-    return None
+    if not path.is_file():
+        return None
+    try:
+        gmap = load_gainmap(path)
+    except InputError as e:
+        log.warning("damaged map cache entry removed, the map is recomputed: %s", e.message)
+        path.unlink(missing_ok=True)
+        return None
+    try:
+        os.utime(path)  # least recently used goes first when the cache is full
+    except OSError:
+        pass
+    return gmap
 
 
 def gainmap_for_scene(scene: Scene, backend: str = "model", *, samples: int | None = None, cache_dir=None,
                       progress=None) -> GainMap:
-    """The scene's GainMap from `backend`, computed once and then read from the disk cache."""
+    """The scene's GainMap from `backend`, computed once and then read from the disk cache.
+
+    A cache that cannot be written (a full disk, a read-only folder) costs the cache, not the map."""
     gmap = cached_gainmap(scene, backend, samples=samples, cache_dir=cache_dir)
     if gmap is not None:
         return gmap
     gmap = compute_gainmap(scene, backend, samples=samples, progress=progress)
     path = cache_path(scene, backend, samples, cache_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    gmap.save(path)  # atomic: concurrent writers never expose a partial file
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        gmap.save(path)  # atomic: a failed or concurrent write never exposes a partial file
+    except OSError as e:
+        log.error("cannot write the map cache '%s' (%s): map %s is kept in memory only", path,
+                  e.strerror or e, gmap.version)
+        return gmap
+    prune_cache(path.parent, path.name.rsplit("-", 2)[0])
     return gmap
+
+
+def prune_cache(folder, label: str, *, keep: int | None = None, max_bytes: int | None = None) -> list[Path]:
+    """Remove scene `label`'s least recently used cache entries beyond `keep` maps or `max_bytes`
+    (defaults: env SCOTT_DT_CACHE_MAPS, SCOTT_DT_CACHE_MB, else CACHE_MAPS_PER_SCENE and
+    CACHE_BYTES_PER_SCENE), and temporary files a dead writer left; the removed paths.
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     for k in range(5):
+    ...         p = Path(d, f"lab-model-{k:020x}.npz"); _ = p.write_bytes(b"x"); os.utime(p, (k, k))
+    ...     sorted(p.name[-7:] for p in prune_cache(d, "lab", keep=2)), len(os.listdir(d))
+    (['000.npz', '001.npz', '002.npz'], 2)
+    """
+    keep = keep if keep is not None else _env_int("SCOTT_DT_CACHE_MAPS", CACHE_MAPS_PER_SCENE)
+    max_bytes = max_bytes if max_bytes is not None else _env_int("SCOTT_DT_CACHE_MB", CACHE_BYTES_PER_SCENE >> 20) << 20
+    entry = re.compile(rf"{re.escape(label)}-[a-z]+-[0-9a-f]{{20}}\.npz")
+    temp = re.compile(rf"\.{re.escape(label)}-.*\.tmp")
+    entries, removed, now = [], [], time.time()
+    try:
+        for p in Path(folder).iterdir():
+            try:
+                st = p.stat()
+            except FileNotFoundError:  # another writer renamed or removed it just now
+                continue
+            if entry.fullmatch(p.name):
+                entries.append((st.st_mtime, st.st_size, p))
+            elif temp.fullmatch(p.name) and now - st.st_mtime > STALE_TEMP_S:
+                removed.append(p)
+        total = 0
+        for k, (_, size, p) in enumerate(sorted(entries, key=lambda e: e[0], reverse=True)):
+            total += size
+            if k >= keep or total > max_bytes:
+                removed.append(p)
+        for p in removed:
+            p.unlink(missing_ok=True)
+    except OSError as e:
+        log.warning("cannot prune the map cache '%s': %s", folder, e.strerror or e)
+    return removed
+
+
+def _env_int(name: str, default: int) -> int:
+    try:
+        return max(1, int(os.environ.get(name) or default))
+    except ValueError:
+        return default
 
 
 def recipe(gmap: GainMap, backend: str | None = None, samples: int | None = None) -> tuple[str, int | None]:
@@ -235,15 +311,20 @@ def default_gainmap(scene_name: str = "lab") -> GainMap:
     """
     shipped = DATA_DIR / f"{scene_name}.npz"
     if shipped.is_file():
-        return GainMap.load(shipped)
+        try:
+            return load_gainmap(shipped)
+        except InputError as e:
+            log.error("the shipped map is damaged, using the model backend's map of '%s' instead "
+                      "(reinstall scott-dt to restore it): %s", scene_name, e.message)
     return gainmap_for_scene(load_scene(scene_name), "model")
 
 
 def load_map(text: str) -> GainMap:
-    """A map file (.json/.npz), or a bundled scene's name for its shipped map."""
+    """A map file (.json/.npz), or a bundled scene's name for its shipped map; a damaged or
+    malformed file is an InputError naming it (common/mapfiles.py)."""
     if not Path(text).is_file() and text in bundled_scenes():
         return default_gainmap(text)
-    return GainMap.load(text)
+    return load_gainmap(text)
 
 
 def normalized_threshold(gmap: GainMap, value: float, unit: str = "norm") -> float:

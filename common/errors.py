@@ -4,6 +4,7 @@
 |----------------|---------------|----------|------------------------------------------------------|
 | `InputError`   | `input`       | 2        | bad input from a user or client: fix the request     |
 | `Unavailable`  | `unavailable` | 3        | no router, no solver, no VLM site, service gone       |
+| `Busy`         | `unavailable` | 3        | over capacity (code `busy`): retry after `retry_after_s` |
 | `Timeout`      | `timeout`     | 4        | something did not answer in time                      |
 | `InternalError`| `internal`    | 1        | a bug or an unexpected failure on the far side        |
 | `Cancelled`    | `cancelled`   | 130      | the work was cancelled on request                     |
@@ -47,6 +48,22 @@ class Unavailable(ScottError):
     kind, exit_code = "unavailable", 3
 
 
+class Busy(Unavailable):
+    """The service is at capacity (code `busy`): nothing was queued; retry after `retry_after_s`.
+
+    >>> e = from_reply_error(Busy("256 jobs queued or running", 2.5).to_dict())
+    >>> type(e).__name__, e.code, e.kind, e.retry_after_s
+    ('Busy', 'busy', 'unavailable', 2.5)
+    """
+
+    def __init__(self, message: str, retry_after_s: float = 1.0, code: str = "busy"):
+        super().__init__(code, message)
+        self.retry_after_s = float(retry_after_s)
+
+    def to_dict(self) -> dict:
+        return {**super().to_dict(), "retry_after_s": self.retry_after_s}
+
+
 class Timeout(ScottError):
     """Something did not answer within its time."""
 
@@ -75,5 +92,11 @@ _LEGACY = {"no_solver": Unavailable, "unavailable": Unavailable, "unreachable": 
 def from_reply_error(msg: dict) -> ScottError:
     """The error a service replied with, as the class it was raised as."""
     code = str(msg.get("error", "remote"))
+    if code == "busy":
+        try:
+            retry = float(msg.get("retry_after_s", 1.0))
+        except (TypeError, ValueError):
+            retry = 1.0
+        return Busy(str(msg.get("message", "")), retry if 0 <= retry < 3600 else 1.0)
     cls = CLASSES.get(str(msg.get("class")), _LEGACY.get(code, InputError))
     return cls(code, str(msg.get("message", "")))

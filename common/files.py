@@ -5,30 +5,30 @@ any program's new file gets, 0666 less the umask (0644 under the usual 022)."""
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 from pathlib import Path
 
-from common.errors import InputError
-
 
 def read_text_file(path, code: str, what: str) -> str:
-    path = Path(path)
-    try:
-        return path.read_text()
-    except OSError as e:
-        raise InputError(code, f"cannot read {what} '{path}': {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(code, f"{what} '{path}' is not a text file") from None
+    """A UTF-8 text file, bounded in size (common/mapfiles.py); InputError naming it otherwise."""
+    from common.mapfiles import read_text
+    return read_text(path, code, what)
 
 
 def read_json_file(path, code: str, what: str):
-    """Parse a JSON file; a missing, unreadable or malformed file is an InputError naming it."""
-    try:
-        return json.loads(read_text_file(path, code, what))
-    except json.JSONDecodeError as e:
-        raise InputError(code, f"{what} '{path}' is not valid JSON: {e}") from None
+    """Parse a JSON file; a missing, unreadable, malformed or too deeply nested file is an InputError naming it.
+
+    >>> import os, tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     _ = open(os.path.join(folder, "deep.json"), "w").write("[" * 100000)
+    ...     read_json_file(os.path.join(folder, "deep.json"), "bad_path", "path file")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: path file '.../deep.json' is not valid JSON: nested too deeply
+    """
+    from common.mapfiles import parse_json
+    return parse_json(read_text_file(path, code, what), code, f"{what} '{path}'")
 
 
 def write_atomic(path, data: bytes) -> Path:

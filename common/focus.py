@@ -37,7 +37,7 @@ def parse_focus(data) -> list[FocusArea]:
         try:
             (x, y), radius = item["center"], item["radius"]
             area = FocusArea(float(x), float(y), float(radius))
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, OverflowError):
             raise InputError("bad_focus", f"focus area {k} must look like {{\"center\": [x, y], \"radius\": r}}") from None
         if not (np.isfinite([area.x, area.y, area.radius]).all() and area.radius > 0):
             raise InputError("bad_focus", f"focus area {k} needs finite centre and a positive radius")
@@ -46,7 +46,12 @@ def parse_focus(data) -> list[FocusArea]:
 
 
 def load_focus(path: str | Path) -> list[FocusArea]:
-    return parse_focus(read_json_file(path, "bad_focus", "focus file"))
+    """Focus areas from a JSON file; every way the file can be wrong is an InputError naming it."""
+    data = read_json_file(path, "bad_focus", "focus file")
+    try:
+        return parse_focus(data)
+    except InputError as e:
+        raise InputError(e.code, f"focus file '{path}': {e.message}") from None
 
 
 def focus_mask(gmap: GainMap, areas: list[FocusArea]) -> np.ndarray:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import InputError
-from common.files import read_json_file, write_atomic
+from common.files import write_atomic
 
 GAIN_STEP = 0.1  # the paper's quantization of g(p)
 
@@ -206,22 +206,9 @@ class GainMap:
 
     @classmethod
     def load(cls, path: str | Path) -> "GainMap":
-        path = Path(path)
-        if not path.is_file():
-            raise InputError("bad_map", f"map file '{path}' does not exist")
-        try:
-            if path.suffix == ".npz":
-                with np.load(path, allow_pickle=False) as z:
-                    meta = json.loads(bytes(z["meta"]).decode())
-                    return cls(gain=z["gain"], gain_db=z["gain_db"] if "gain_db" in z else None,
-                               resolution=meta["resolution"], origin=tuple(meta["origin"]),
-                               name=meta.get("name", ""), access_points=tuple(meta.get("access_points") or ()),
-                               normalization=meta.get("normalization"), source=meta.get("source"))
-            return cls.from_dict(read_json_file(path, "bad_map", "map file"))
-        except InputError:
-            raise
-        except (OSError, ValueError, KeyError) as e:
-            raise InputError("bad_map", f"cannot read map '{path}': {e}") from None
+        """A map file (.npz or .json), read within common/mapfiles.py's bounds: InputError when damaged."""
+        from common.mapfiles import load_gainmap
+        return load_gainmap(path)
 
 
 def _grid_from_json(rows, field: str) -> np.ndarray:

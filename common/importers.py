@@ -16,13 +16,16 @@
 
 A dB source is normalized by `common.dtmap`'s rule (P1 -> 0, P99 -> 1 over the
 free waypoints); a normalized source keeps its values and records no dB rule.
-Every malformed, inconsistent or misaligned input raises InputError naming it.
+Every malformed, inconsistent or misaligned input raises InputError naming it, never another
+exception, and files are read within common/mapfiles.py's bounds (sizes, numeric dtypes only,
+image dimensions from the header), so a crafted file cannot make the importer allocate much.
+Coordinates lie within +-MAX_COORDINATE_M and dB values within +-MAX_ABS_DB.
 """
 
 from __future__ import annotations
 
 import csv
-import json
+import math
 from pathlib import Path
 
 import cv2
@@ -33,28 +36,31 @@ from scipy.spatial import QhullError, cKDTree
 
 from common.dtmap import gainmap_from_db
 from common.errors import InputError
-from common.files import read_json_file, read_text_file
 from common.gainmap import GainMap
+from common.mapfiles import image_size, load_gainmap, parse_json, read_npz, read_text
 from common.scenes import MAX_WAYPOINTS
 
 MAX_GAP_SPACINGS = 1.5  # farther from data than this many point spacings = no data
 METHODS = ("nearest", "linear")
+MAX_COORDINATE_M = 1e6   # a twin 2,000 km across is a unit mistake
+MAX_ABS_DB = 1000.0      # path gain is some -300..0 dB; beyond this it is not dB
+MAX_YAML_BYTES = 1 << 20
 
 
 # -- path-gain points ---------------------------------------------------------
 def load_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, str]:
     """(xy (N, 2), values (N,), unit 'norm' | 'db') from a points JSON or CSV file."""
     path = Path(path)
-    text = read_text_file(path, "bad_import", "points file")
+    text = read_text(path, "bad_import", "points file")
     if path.suffix == ".csv":
-        reader = csv.DictReader(text.splitlines(), skipinitialspace=True)
-        rows = [{(k or "").strip(): v for k, v in row.items()} for row in reader]
-        fields = {f.strip() for f in reader.fieldnames or ()}
-    else:
         try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise InputError("bad_import", f"'{path}' is not valid JSON: {e}") from None
+            reader = csv.DictReader(text.splitlines(), skipinitialspace=True)
+            rows = [{(k or "").strip(): v for k, v in row.items()} for row in reader]
+            fields = {f.strip() for f in reader.fieldnames or ()}
+        except csv.Error as e:
+            raise InputError("bad_import", f"'{path}' is not valid CSV: {e}") from None
+    else:
+        data = parse_json(text, "bad_import", f"'{path}'")
         rows = data.get("points") if isinstance(data, dict) else data
         if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
             raise InputError("bad_import", f"'{path}': expected a list of {{x, y, gain}} or {{x, y, gain_db}} points")
@@ -72,11 +78,15 @@ def parse_points(rows: list[dict], fields: set, what: str = "points") -> tuple[n
     unit = units[0]
     try:
         table = np.array([[float(r[k]) for k in ("x", "y", unit)] for r in rows], dtype=float)
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, OverflowError) as e:
         raise InputError("bad_import", f"{what}: a point has a missing or non-numeric field ({e})") from None
     if not np.isfinite(table).all():
         k = int(np.nonzero(~np.isfinite(table).all(axis=1))[0][0])
         raise InputError("bad_import", f"{what}: point {k} is not finite")
+    if np.abs(table[:, :2]).max() > MAX_COORDINATE_M:
+        raise InputError("bad_import", f"{what}: coordinates must lie within +-{MAX_COORDINATE_M:g} m")
+    if unit == "gain_db" and np.abs(table[:, 2]).max() > MAX_ABS_DB:
+        raise InputError("bad_import", f"{what}: gain_db must lie within +-{MAX_ABS_DB:g} dB")
     if unit == "gain" and (table[:, 2].min() < 0 or table[:, 2].max() > 1):
         raise InputError("bad_import", f"{what}: normalized gain must lie in [0, 1] (use gain_db for dB)")
     return table[:, :2], table[:, 2], "norm" if unit == "gain" else "db"
@@ -116,12 +126,13 @@ def gainmap_from_points(xy, values, unit: str, *, resolution: float | None = Non
     over the points' bounding box at `resolution` (default: the point spacing)."""
     if grid is None:
         r = resolution or point_spacing(xy)
-        if not r > 0:
-            raise InputError("bad_resolution", f"resolution must be positive, got {r:g}")
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (math.isfinite(r) and r > 0):
+            raise InputError("bad_resolution", f"resolution must be positive, got {r!r}")
         lo, hi = xy.min(axis=0), xy.max(axis=0)
-        nx, ny = (np.floor((hi - lo) / r + 1e-9).astype(int) + 1).tolist()
+        nx, ny = (np.floor((hi - lo) / r + 1e-9) + 1).tolist()  # floats: a tiny r overflows no integer
         if nx * ny > MAX_WAYPOINTS:
-            raise InputError("bad_resolution", f"resolution {r:g} m gives {nx * ny:,} waypoints")
+            raise InputError("bad_resolution", f"resolution {r:g} m gives {nx * ny:,.0f} waypoints")
+        nx, ny = int(nx), int(ny)
         grid = ((float(lo[0]), float(lo[1])), (ny, nx), r)
     (x0, y0), (ny, nx), r = grid
     X, Y = np.meshgrid(x0 + np.arange(nx) * r, y0 + np.arange(ny) * r)
@@ -137,7 +148,7 @@ def gainmap_from_points(xy, values, unit: str, *, resolution: float | None = Non
 # -- Sionna radio maps ----------------------------------------------------------
 def load_sionna_radio_map(path: str | Path, name: str = "") -> GainMap:
     """A GainMap on the radio map's own grid (cell centres = waypoints)."""
-    arrays = _npz(path)
+    arrays = read_npz(path, "bad_import", "radio map")
     if "cell_centers" not in arrays or not ({"path_gain", "path_gain_db"} & set(arrays)):
         raise InputError("bad_import", f"radio map '{path}' needs 'cell_centers' and 'path_gain' or 'path_gain_db' "
                          f"(found {', '.join(arrays) or 'nothing'})")
@@ -152,8 +163,14 @@ def load_sionna_radio_map(path: str | Path, name: str = "") -> GainMap:
             raise InputError("bad_import", f"radio map '{path}': linear path_gain must be >= 0")
         with np.errstate(divide="ignore"):
             gain_db = 10 * np.log10(pg)
-    if gain_db.ndim == 3:  # one map per transmitter: the best server
+    if not np.isfinite(cc).all() or np.abs(cc).max() > MAX_COORDINATE_M:
+        raise InputError("bad_import", f"radio map '{path}': cell_centers must be finite, within "
+                         f"+-{MAX_COORDINATE_M:g} m")
+    if gain_db.ndim == 3 and gain_db.shape[0] > 0:  # one map per transmitter: the best server
         gain_db = gain_db.max(axis=0)
+    with np.errstate(invalid="ignore"):
+        if (np.abs(gain_db[np.isfinite(gain_db)]) > MAX_ABS_DB).any():
+            raise InputError("bad_import", f"radio map '{path}': path gain must lie within +-{MAX_ABS_DB:g} dB")
     if gain_db.shape != cc.shape[:2]:
         raise InputError("bad_import", f"radio map '{path}': path gain shape {list(gain_db.shape)} does not match "
                          f"cell_centers {list(cc.shape[:2])}")
@@ -177,11 +194,13 @@ def _regular_grid(X: np.ndarray, Y: np.ndarray, what: str) -> tuple[tuple[float,
 def load_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, float, tuple[float, float]]:
     """(blocked [rows bottom-up, cols], resolution, origin of the lower-left pixel's corner)."""
     yaml_path = Path(yaml_path)
-    text = read_text_file(yaml_path, "bad_occupancy", "occupancy map")
+    text = read_text(yaml_path, "bad_occupancy", "occupancy map", MAX_YAML_BYTES)
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as e:
         raise InputError("bad_occupancy", f"'{yaml_path}' is not valid YAML: {e}") from None
+    except RecursionError:
+        raise InputError("bad_occupancy", f"'{yaml_path}' is not valid YAML: nested too deeply") from None
     if not isinstance(meta, dict):
         raise InputError("bad_occupancy", f"'{yaml_path}' must be a map_server YAML mapping")
     missing = [k for k in ("image", "resolution", "origin") if k not in meta]
@@ -192,7 +211,9 @@ def load_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, float, tuple[floa
         ox, oy, yaw = (float(v) for v in meta["origin"])
         negate = int(meta.get("negate", 0))
         occupied, free = float(meta.get("occupied_thresh", 0.65)), float(meta.get("free_thresh", 0.196))
-    except (TypeError, ValueError):
+        if not all(np.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in (r, ox, oy, yaw)):
+            raise ValueError("not finite")
+    except (TypeError, ValueError, OverflowError):
         raise InputError("bad_occupancy", f"'{yaml_path}': resolution, origin [x, y, yaw], negate and the "
                          "thresholds must be numbers") from None
     if not (r > 0 and 0 <= free <= occupied <= 1 and negate in (0, 1)):
@@ -201,6 +222,7 @@ def load_occupancy(yaml_path: str | Path) -> tuple[np.ndarray, float, tuple[floa
     if abs(yaw) > 1e-6:
         raise InputError("bad_occupancy", f"'{yaml_path}': a rotated map (yaw {yaw:g}) is not supported")
     image_path = yaml_path.parent / str(meta["image"])
+    image_size(image_path, "bad_occupancy", "occupancy image")  # refuses a decompression bomb unread
     image = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise InputError("bad_occupancy", f"cannot read occupancy image '{image_path}'")
@@ -250,15 +272,25 @@ def import_gainmap(source: str | Path, *, occupancy: str | Path | None = None, r
                    method: str = "nearest", scene=None, name: str = "") -> GainMap:
     """A GainMap from a points file (.json/.csv), a Sionna radio map or GainMap (.npz),
     or a GainMap JSON; optionally gridded like `scene` and blocked by a ROS occupancy map."""
-    source = Path(source)
+    try:
+        return _import_gainmap(Path(source), occupancy, resolution, method, scene, name)
+    except InputError:
+        raise
+    except (ArithmeticError, LookupError, TypeError, ValueError, RecursionError, MemoryError, cv2.error) as e:
+        # every check above failed to name it: still the file's fault, said as such
+        raise InputError("bad_import", f"'{source}' cannot be imported: {type(e).__name__}: {e}") from None
+
+
+def _import_gainmap(source: Path, occupancy, resolution, method, scene, name) -> GainMap:
     name = name or source.stem
     if not source.is_file():
         raise InputError("bad_import", f"'{source}' does not exist")
     if source.suffix == ".npz":
-        gmap = GainMap.load(source) if "meta" in _npz(source) else load_sionna_radio_map(source, name)
+        gmap = load_gainmap(source) if "meta" in read_npz(source, "bad_import", "file") \
+            else load_sionna_radio_map(source, name)
     elif source.suffix in (".json", ".csv"):
         if source.suffix == ".json" and _is_gainmap_json(source):
-            gmap = GainMap.load(source)
+            gmap = load_gainmap(source)
         else:
             xy, values, unit = load_points(source)
             grid = blocked = None
@@ -274,17 +306,9 @@ def import_gainmap(source: str | Path, *, occupancy: str | Path | None = None, r
     return gmap
 
 
-def _npz(path) -> dict:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise InputError("bad_import", f"cannot read '{path}' as .npz: {e}") from None
-
-
 def _is_gainmap_json(path: Path) -> bool:
     try:
-        data = read_json_file(path, "bad_import", "file")
+        data = parse_json(read_text(path, "bad_import", "file"), "bad_import", "file")
     except InputError:
         return False  # load_points reports it properly
     return isinstance(data, dict) and "gain" in data and "resolution" in data

@@ -16,6 +16,7 @@
     dt/vlm/config                            put: switch the planner's active VLM site; get: sites and order
     dt/vlm/<site>/chat                       get: one chat completion at that VLM site
     dt/vlm/sites/<site>                      liveliness token of each VLM site
+    dt/launcher/status                       get: the local launcher's children (up, starting, frozen, restarting)
 
 Instance names sit in a verbatim chunk (`@name`): wildcards never match it, so
 `dt/lab/solve/*` reaches the shared queryables only, never a per-instance one.
@@ -30,18 +31,37 @@ from common.errors import InputError
 ROOT = "dt"
 VLM_CONFIG = f"{ROOT}/vlm/config"
 HEALTH_ALL = f"{ROOT}/health/**"
+LAUNCHER_STATUS = f"{ROOT}/launcher/status"  # get: every child of `scott-dt up`, its state, restarts and faults
 JOB_PARTS = ("progress", "request", "coarse", "focus", "path", "result")  # a plan job's parts
 CANCEL = "cancel"  # get <job>/cancel cancels a job; put <job>/cancel announces it
 ROBOT_PARTS = ("navigate", "pose", "trajectory")
 
-_CHUNK = re.compile(r"^[A-Za-z0-9_.-]+$")
+MAX_NAME = 64  # characters of any name in a key: every key stays far below Zenoh's 64 KiB limit
+_CHUNK = re.compile(r"[A-Za-z0-9_.-]+")  # fullmatch: "$" would let a final newline through
 
 
 def chunk(value: str, what: str) -> str:
-    """A name that is safe as one key chunk (no '/', wildcards, '@', '$', '?', ';')."""
-    if not isinstance(value, str) or not _CHUNK.match(value):
-        raise InputError("bad_name", f"{what} '{value}' must be letters, digits, '_', '.' or '-'")
+    """A name that is safe as one key chunk (no '/', wildcards, '@', '$', '?', ';'), at most MAX_NAME long.
+
+    Every name from outside (instance names in liveliness tokens, job ids, robot ids, site names)
+    passes here before a key is built from it.
+
+    >>> chunk("solver-1", "instance")
+    'solver-1'
+    >>> chunk("x" * 65518, "instance")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: instance 'xxx...x… (65,520 characters) must be 1-64 letters, digits, '_', '.' or '-'
+    """
+    if not isinstance(value, str) or len(value) > MAX_NAME or not _CHUNK.fullmatch(value):
+        raise InputError("bad_name", f"{what} {_shown(value)} must be 1-{MAX_NAME} letters, digits, '_', '.' or '-'")
     return value
+
+
+def _shown(value, limit: int = 40) -> str:
+    """An untrusted name as an error message quotes it: repr'd, cut to `limit` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit - 1]}… ({len(text):,} characters)"
 
 
 def gainmap(scene: str) -> str:
@@ -68,6 +88,36 @@ def solve_instance(scene: str, instance: str, method: str = "*") -> str:
 def solvers(scene: str, instance: str = "*") -> str:
     """Scene-scoped liveliness of solver instances (the health token does not name the scene)."""
     return f"{ROOT}/{chunk(scene, 'scene')}/solvers/{_or_any(instance, 'instance')}"
+
+
+def parse_solver(scene: str, key: str) -> str:
+    """The instance of a `dt/<scene>/solvers/<instance>` liveliness key; InputError for anything else.
+
+    >>> parse_solver("lab", "dt/lab/solvers/host-12")
+    'host-12'
+    """
+    parts = key.split("/")
+    if len(parts) != 4 or parts[:3] != [ROOT, scene, "solvers"]:
+        raise InputError("bad_key", f"{_shown(key)} is not {ROOT}/{scene}/solvers/<instance>")
+    return chunk(parts[3], "solver instance")
+
+
+def parse_solve(scene: str, key: str) -> tuple[str, str | None]:
+    """(method, instance or None) of a solve query's key: `dt/<scene>/solve/<method>[/@<instance>]`, concrete.
+
+    >>> parse_solve("lab", "dt/lab/solve/astar/@s1"), parse_solve("lab", "dt/lab/solve/dpwastar")
+    (('astar', 's1'), ('dpwastar', None))
+    >>> parse_solve("lab", "dt/**")
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: 'dt/**' is not dt/lab/solve/<method>[/@<instance>]: ask one method's key, no wildcards
+    """
+    parts = key.split("/")
+    if len(parts) not in (4, 5) or parts[:3] != [ROOT, scene, "solve"] or not _name(parts[3]) or (
+            len(parts) == 5 and not (parts[4].startswith("@") and _name(parts[4][1:]))):
+        raise InputError("bad_key", f"{_shown(key)} is not {ROOT}/{scene}/solve/<method>[/@<instance>]: "
+                         "ask one method's key, no wildcards")
+    return parts[3], parts[4][1:] if len(parts) == 5 else None
 
 
 def plan(scene: str) -> str:
@@ -98,7 +148,7 @@ def job_key(prefix: str, job_id: str, part: str | None = None, parts=JOB_PARTS) 
     if part is None:
         return base
     if part not in (*parts, CANCEL):
-        raise InputError("bad_key", f"job part '{part}' is not one of {', '.join((*parts, CANCEL))}")
+        raise InputError("bad_key", f"job part {_shown(part)} is not one of {', '.join((*parts, CANCEL))}")
     return f"{base}/{part}"
 
 
@@ -106,9 +156,14 @@ def parse_job_key(prefix: str, key: str, parts=JOB_PARTS) -> tuple[str, str | No
     """(job id, part or None) from a key under a job store's prefix; InputError otherwise."""
     head = f"{prefix}/"
     rest = key[len(head):].split("/") if key.startswith(head) else []
-    if len(rest) not in (1, 2) or not rest[0] or (len(rest) == 2 and rest[1] not in (*parts, CANCEL)):
-        raise InputError("bad_key", f"'{key}' is not {head}<id> or {head}<id>/<{'|'.join((*parts, CANCEL))}>")
+    if len(rest) not in (1, 2) or not _name(rest[0]) or (len(rest) == 2 and rest[1] not in (*parts, CANCEL)):
+        raise InputError("bad_key", f"{_shown(key)} is not {head}<id> or {head}<id>/<{'|'.join((*parts, CANCEL))}>")
     return rest[0], (rest[1] if len(rest) == 2 else None)
+
+
+def _name(value: str) -> bool:
+    """Whether `value` is a valid key chunk (see `chunk`)."""
+    return isinstance(value, str) and len(value) <= MAX_NAME and bool(_CHUNK.fullmatch(value))
 
 
 def drives(scene: str) -> str:
@@ -122,15 +177,15 @@ DRIVE_PARTS = ("progress", "result")
 def robot(scene: str, robot_id: str, part: str) -> str:
     """`robot("lab", "r1", "pose")` -> 'dt/lab/robot/r1/pose'; robot_id may be '*'."""
     if part not in ROBOT_PARTS:
-        raise InputError("bad_key", f"robot part '{part}' is not one of {', '.join(ROBOT_PARTS)}")
+        raise InputError("bad_key", f"robot part {_shown(part)} is not one of {', '.join(ROBOT_PARTS)}")
     return f"{ROOT}/{chunk(scene, 'scene')}/robot/{_or_any(robot_id, 'robot id')}/{part}"
 
 
 def parse_robot(scene: str, key: str) -> tuple[str, str]:
     """(robot id, part) from a `robot(scene, id, part)` key."""
     parts = key.split("/")
-    if len(parts) != 5 or parts[:3] != [ROOT, scene, "robot"] or parts[4] not in ROBOT_PARTS:
-        raise InputError("bad_key", f"'{key}' is not {ROOT}/{scene}/robot/<id>/<{'|'.join(ROBOT_PARTS)}>")
+    if len(parts) != 5 or parts[:3] != [ROOT, scene, "robot"] or parts[4] not in ROBOT_PARTS or not _name(parts[3]):
+        raise InputError("bad_key", f"{_shown(key)} is not {ROOT}/{scene}/robot/<id>/<{'|'.join(ROBOT_PARTS)}>")
     return parts[3], parts[4]
 
 
@@ -141,8 +196,8 @@ def health(service: str, instance: str = "*") -> str:
 def parse_health(key: str) -> tuple[str, str]:
     """(service, instance) from a `dt/health/<service>/<instance>` key."""
     parts = key.split("/")
-    if len(parts) != 4 or parts[:2] != [ROOT, "health"]:
-        raise InputError("bad_key", f"'{key}' is not {ROOT}/health/<service>/<instance>")
+    if len(parts) != 4 or parts[:2] != [ROOT, "health"] or not (_name(parts[2]) and _name(parts[3])):
+        raise InputError("bad_key", f"{_shown(key)} is not {ROOT}/health/<service>/<instance>")
     return parts[2], parts[3]
 
 
@@ -155,14 +210,24 @@ def _or_any(value: str, what: str) -> str:
 VLM_RESERVED = ("config", "sites")  # chunks under dt/vlm/ that are not site names
 
 
+_SITE = re.compile(r"[A-Za-z][A-Za-z0-9_.-]*")  # a name people give a site: a letter first, never "-0"
+
+
 def vlm_site_name(site: str) -> str:
-    """A VLM site name (edge, cloud, ...): one key chunk, and not one of dt/vlm/'s own chunks.
+    """A VLM site name (edge, cloud, ...): one key chunk that starts with a letter, and not one of
+    dt/vlm/'s own chunks.
 
     >>> vlm_site_name("edge")
     'edge'
+    >>> vlm_site_name("-0")
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: VLM site '-0' must start with a letter
     """
-    if chunk(site, "VLM site") in VLM_RESERVED:
-        raise InputError("bad_name", f"VLM site '{site}' is reserved (not one of {', '.join(VLM_RESERVED)})")
+    if not _SITE.fullmatch(chunk(site, "VLM site")):
+        raise InputError("bad_name", f"VLM site {_shown(site)} must start with a letter")
+    if site in VLM_RESERVED:
+        raise InputError("bad_name", f"VLM site {site!r} is reserved (not one of {', '.join(VLM_RESERVED)})")
     return site
 
 
@@ -192,8 +257,8 @@ def parse_vlm_site(key: str) -> str:
     """
     parts = key.split("/")
     if len(parts) != 4 or parts[:3] != [ROOT, "vlm", "sites"]:
-        raise InputError("bad_key", f"'{key}' is not {ROOT}/vlm/sites/<site>")
-    return parts[3]
+        raise InputError("bad_key", f"{_shown(key)} is not {ROOT}/vlm/sites/<site>")
+    return vlm_site_name(parts[3])
 
 
 # -- ROS 2 --

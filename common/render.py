@@ -23,6 +23,7 @@ from common.errors import InputError
 from common.focus import FocusArea
 from common.files import write_atomic
 from common.gainmap import GainMap
+from common.schemas.params import HEATMAP_WIDTH
 
 # Gain level k (g = k/10) -> colour, RGB: red/orange (weak) through yellow and green to blue
 # (strong).  Hue rises monotonically and no level comes near white, which means "obstacle".
@@ -36,7 +37,7 @@ OBSTACLE_BGR = (255, 255, 255)
 PATH_BGR = ((255, 0, 255), (0, 0, 0), (255, 255, 255), (255, 255, 0),
             (211, 0, 148), (180, 105, 255), (128, 128, 128), (19, 69, 139))
 
-MIN_WIDTH, MAX_WIDTH = 200, 4000
+MIN_WIDTH, MAX_WIDTH = HEATMAP_WIDTH  # one range: the heatmap query checks the same (common/schemas/params.py)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 SHIFT = 4  # sub-pixel drawing: OpenCV coordinates in 1/16 px
 INK = (40, 40, 40)

@@ -3,7 +3,10 @@
 Each child gets its own session (start_new_session), so Ctrl-C reaches only the
 launcher, which then stops services before the router; a child that exits is
 restarted with exponential backoff; each instance logs to <log_dir>/<instance>.log;
-health is what the services' liveliness tokens say.
+health is what the services' liveliness tokens say.  A child that is alive but has stopped
+answering its health queryable for `frozen_s` (SIGSTOPped, wedged) is reported `frozen`,
+SIGKILLed and restarted the same way (deploy/watch.py); `get dt/launcher/status` answers
+every child's state (up, starting, frozen, restarting) and its faults, for `scott-dt status`.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from pathlib import Path
 
 import zenoh
 
+from common import keys, schemas
 from deploy.services import CLOUD_VLM, ROUTER, SERVICES, ServiceSpec, common_env
+from deploy.watch import FROZEN_S, Silence, Watch
 from services._runtime import alive, zenoh_config
 
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.5, 10.0
@@ -38,6 +43,10 @@ class Child:
     restarts: int = 0
     backoff: float = BACKOFF_MIN_S
     due: float = 0.0  # when a crashed child is started again
+    frozen: int = 0   # times it was found frozen and replaced
+    last_fault: dict | None = None  # {"fault": "exited"|"frozen", "at": unix time, ...}
+    killed_frozen: bool = False  # the current process was SIGKILLed as frozen (its exit is that)
+    replacing: bool = False  # found frozen, and its replacement has not answered yet: status says `frozen`
 
 
 def loopback(endpoint: str) -> str:
@@ -59,7 +68,9 @@ class Launcher:
 
     def __init__(self, scene: str = "lab", listen: str = "tcp/127.0.0.1:7447", log_dir: str | Path = "out/logs",
                  replicas: dict[str, int] | None = None, log=print, cloud: dict | None = None,
-                 state_dir: str | Path | None = None):
+                 state_dir: str | Path | None = None, frozen_s: float | None = None, secure: bool = False):
+        self.frozen_s = float(frozen_s or os.environ.get("SCOTT_DT_FROZEN_S") or FROZEN_S)
+        self.silence = Silence(self.frozen_s)
         self.scene, self.listen, self.connect = scene, listen, loopback(listen)
         self.log_dir, self.log = Path(log_dir), log
         self.lock = threading.Lock()
@@ -85,6 +96,13 @@ class Launcher:
                 "SCOTT_VLM_VISION": "true" if cloud.get("vision", True) else "false",
                 "SCOTT_DT_INSTANCE": "vlm-cloud"}))
         self.session: zenoh.Session | None = None
+        self.zenoh_file: str | None = None  # the launcher's own Zenoh config (the secure profile's identity)
+        self.pki = None
+        from deploy.secure.launch import confine_secrets
+        confine_secrets(self.children)  # the VLM API key reaches the VLM services only
+        if secure:  # TLS with client certificates and access control (deploy/secure, docs/SECURITY.md)
+            from deploy.secure.launch import make_secure
+            self.pki = make_secure(self)
 
     @property
     def expected(self) -> set[tuple[str, str]]:
@@ -99,6 +117,8 @@ class Launcher:
             child.proc = subprocess.Popen([sys.executable, *child.spec.command[1:]], env=child.env, stdout=out,
                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         child.started = time.monotonic()
+        child.killed_frozen = False
+        self.silence.started(child.instance)
 
     def start(self, timeout: float = 60.0) -> None:
         """Router first (services fail fast without one), then every service; returns when all are healthy."""
@@ -107,13 +127,15 @@ class Launcher:
         for child in self.children[1:]:
             self.spawn(child)
         threading.Thread(target=self._supervise, name="supervisor", daemon=True).start()
+        self._status_queryable = self.session.declare_queryable(keys.LAUNCHER_STATUS, self._answer_status)
+        Watch(self.session, self.silence, self._on_frozen, self.stopping, {c.instance for c in self.children}).start()
         self.wait_healthy(timeout)
 
     def _open_session(self, timeout: float) -> zenoh.Session:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                return zenoh.open(zenoh_config("client", connect=[self.connect]))
+                return zenoh.open(zenoh_config("client", connect=[self.connect], file=self.zenoh_file))
             except zenoh.ZError:
                 if time.monotonic() > deadline or self.children[0].proc.poll() is not None:
                     raise RuntimeError(f"the router did not come up on {self.listen}; see "
@@ -130,11 +152,61 @@ class Launcher:
                         if now - c.started > STABLE_S:
                             c.backoff = BACKOFF_MIN_S
                         c.due = now + c.backoff
-                        self.log(f"{c.instance} exited with code {code}; restart {c.restarts + 1} in {c.backoff:.1f} s")
+                        if not c.killed_frozen:
+                            c.last_fault = {"fault": "exited", "code": code, "at": time.time()}
+                        self.log(f"{c.instance} {'was killed as frozen' if c.killed_frozen else 'exited'} with "
+                                 f"code {code}; restart {c.restarts + 1} in {c.backoff:.1f} s")
                         c.backoff = min(2 * c.backoff, BACKOFF_MAX_S)
                     elif c.proc is None and now >= c.due and not self.stopping.is_set():
                         c.restarts += 1
                         self.spawn(c)
+
+    def _on_frozen(self, instance: str, silent_s: float) -> None:
+        """A child alive but silent for frozen_s: report it, SIGKILL it; the supervisor restarts it."""
+        with self.lock:
+            c = next((c for c in self.children if c.instance == instance), None)
+            if c is None or c.proc is None or c.proc.poll() is not None or c.killed_frozen or self.stopping.is_set():
+                return
+            c.frozen += 1
+            c.killed_frozen = c.replacing = True
+            c.last_fault = {"fault": "frozen", "silent_s": round(silent_s, 1), "pid": c.proc.pid, "at": time.time()}
+            self.log(f"{instance} is frozen: alive (pid {c.proc.pid}) but silent for {silent_s:.1f} s; "
+                     "SIGKILL and restart")
+            c.proc.kill()
+
+    def report(self) -> list[dict]:
+        """One row per child: instance, service, pid, state (up | starting | frozen | restarting),
+        restarts, frozen (times replaced as frozen), last_fault.  `frozen` lasts from the finding
+        until the replacement process has answered its health get."""
+        now = time.monotonic()
+        rows = []
+        with self.lock:
+            for c in self.children:
+                alive_now = c.proc is not None and c.proc.poll() is None
+                if c.replacing and alive_now and c.instance in self.silence.last and not c.killed_frozen:
+                    c.replacing = False  # the replacement has answered
+                if c.replacing:
+                    state = "frozen"
+                elif not alive_now:
+                    state = "restarting"
+                elif c.instance in self.silence.last:
+                    state = "up"
+                else:
+                    state = "starting"
+                rows.append({"service": c.spec.name, "instance": c.instance, "state": state,
+                             "pid": c.proc.pid if alive_now else None, "restarts": c.restarts, "frozen": c.frozen,
+                             "silent_s": round(self.silence.silent_s(c.instance, now), 1),
+                             "last_fault": c.last_fault})
+        return rows
+
+    def _answer_status(self, query) -> None:
+        msg = {"v": schemas.V, "kind": "launcher_status", "frozen_s": self.frozen_s, "children": self.report()}
+        encoding = schemas.JSON if dict(query.parameters).get("encoding") == "json" else schemas.MSGPACK
+        try:
+            with query:
+                query.reply(keys.LAUNCHER_STATUS, schemas.encode(msg, encoding), encoding=encoding)
+        except Exception:  # a closing session: nothing to answer
+            pass
 
     # -- health -----------------------------------------------------------
     def healthy(self) -> set[tuple[str, str]]:
@@ -162,6 +234,8 @@ class Launcher:
         self.stopping.set()
         with self.lock:
             if self.session is not None:
+                if getattr(self, "_status_queryable", None) is not None:
+                    self._status_queryable.undeclare()
                 self.session.close()
             for group in (self.children[1:], self.children[:1]):
                 procs = [c.proc for c in group if c.proc is not None]

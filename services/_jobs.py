@@ -1,8 +1,8 @@
 """One job store for every service that runs long work (the planner's plans, the robot's drives).
 
-Long work never holds a query: a submit answers with a job handle, the work runs in
-the store's pool, and every part it produces is kept and put on the job's keys.
-Under the service's prefix P (e.g. `dt/<scene>/jobs`):
+Long work never holds a query: a submit answers with a job handle, the work runs in one of
+the store's lanes (services/_lanes.py), and every part it produces is kept and put on the
+job's keys.  Under the service's prefix P (e.g. `dt/<scene>/jobs`):
 
     get P/<id>                 the handle: state, keys, latest progress
     get P/<id>/<part>          a part (progress, result, or an intermediate one such as coarse);
@@ -15,6 +15,18 @@ A waiting query (`wait=S`) is answered from the job's completion, not from a blo
 thread: it is kept with its deadline, and one timer thread answers those that expire,
 so hundreds of waiters cost no threads and never delay each other.
 
+No accepted job is lost.  With a database (services/_jobdb.py) every job is written before its
+handle goes out, and again when it starts, when it sets a part other than progress, and when it
+ends, so a restarted service answers for every job it accepted: a finished one with its stored
+parts; an unfinished one is handed to the service's `resume(job)` — a work function re-runs it
+under the same id, None ends it `interrupted` (class unavailable).  Finished jobs beyond `keep`
+are pruned, from the database too (in batches); queued and running ones never are.
+
+Back-pressure: beyond `max_active` queued-or-running jobs a submit raises `Busy` (code `busy`,
+with a `retry_after_s` hint from the recent run times) and nothing is queued.  Each lane runs its
+jobs round-robin across clients.  Idempotency: a submit with a (client, request id) the store
+already holds returns that job, also after a restart.
+
 The work function gets a `JobContext`: `should_stop()` (True once cancelled), `emit(part,
 msg)` (keep and publish a part), `progress(stage, fraction, message)`.  It returns the
 result message body; raising a `common.errors` error fails the job with that error,
@@ -24,7 +36,6 @@ result message body; raising a `common.errors` error fails the job with that err
 from __future__ import annotations
 
 import collections
-import concurrent.futures
 import dataclasses
 import heapq
 import itertools
@@ -35,18 +46,22 @@ import uuid
 from typing import Callable
 
 from common import keys, schemas
-from common.errors import Cancelled, InputError, ScottError
+from common.errors import Busy, Cancelled, InputError, ScottError, Unavailable
+from services._jobdb import JobDB, JobRecord
+from services._lanes import Lane
 from services._runtime import DEFERRED, Service, msg_reply, put_msg, send, send_error
+from services._submit import ANONYMOUS
 
 log = logging.getLogger("scott-dt")
 FINAL = ("done", "failed", "cancelled")
-
-
+PRUNE_BATCH = 32
 class Job:
-    def __init__(self, kind: str, request: dict):
-        self.id = uuid.uuid4().hex[:12]
+    def __init__(self, kind: str, request: dict, *, client: str = ANONYMOUS, request_id: str | None = None,
+                 lane: str = "main", job_id: str | None = None, created: float | None = None):
+        self.id = job_id or uuid.uuid4().hex[:12]
         self.kind, self.request = kind, request
-        self.created = time.time()
+        self.client, self.request_id, self.lane = client, request_id, lane
+        self.created = created or time.time()
         self.parts: dict[str, dict] = {}
         self.state = "queued"
         self.stop = threading.Event()
@@ -87,39 +102,87 @@ class JobContext:
 
 
 class JobStore:
+    """`lanes`: lane name -> workers (default one lane "main" of `workers`); `db`: where jobs persist
+    (None: in memory only); `max_active`: queued + running jobs beyond which a submit is refused
+    `busy`; `resume(job)`: the work function for an unfinished job found at start, or None."""
+
     def __init__(self, svc: Service, prefix: str, *, parts: tuple[str, ...] = keys.JOB_PARTS, keep: int = 1000,
-                 workers: int = 16):
+                 workers: int = 16, lanes: dict[str, int] | None = None, db: JobDB | None = None,
+                 max_active: int | None = None, resume: Callable[[Job], Callable | None] | None = None):
         self.svc, self.prefix, self.parts, self.keep = svc, prefix, parts, keep
-        self.jobs: collections.OrderedDict[str, Job] = collections.OrderedDict()
+        self.db, self.max_active = db, max_active
+        self.jobs: dict[str, Job] = {}
+        self.finished: collections.OrderedDict[str, None] = collections.OrderedDict()  # oldest first
+        self.by_request: dict[tuple[str, str], str] = {}
+        self.prune_due: list[str] = []  # forgotten finished jobs still on disk (deleted in batches)
+        self.active = 0                 # queued + running
+        self.run_s: dict[str, float] = {}  # recent run time of a job per lane (moving average), for the busy hint
         self.lock = threading.Lock()
-        self.pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="job")
+        self.submit_lock = threading.Lock()
+        self.lanes = {name: Lane(f"job-{name}", n, self._run) for name, n in (lanes or {"main": workers}).items()}
         self.timers: list = []          # heap of (deadline, seq, job, waiter)
         self.seq = itertools.count()
         self.wake = threading.Condition(self.lock)
         threading.Thread(target=self._expire, name="job-waits", daemon=True).start()
+        self._restore(resume or (lambda job: None))
         svc.serve(f"{prefix}/**", self._query, workers=4)
 
     def key(self, job: Job, part: str | None = None) -> str:
         return keys.job_key(self.prefix, job.id, part, self.parts)
 
     # -- jobs -------------------------------------------------------------
-    def submit(self, kind: str, request: dict, work: Callable[[JobContext], dict]) -> Job:
-        """Queue `work`; returns the job at once (its handle: `handle(job)`)."""
-        job = Job(kind, request)
-        self.progress(job, "queued", 0.0)
-        with self.lock:
-            self.jobs[job.id] = job
-            finished = [j for j in self.jobs.values() if j.done]
-            for old in finished[: max(0, len(self.jobs) - self.keep)]:
-                del self.jobs[old.id]
-        self.pool.submit(self._run, job, work)
+    def submit(self, kind: str, request: dict, work: Callable[[JobContext], dict], *, client: str = ANONYMOUS,
+               request_id: str | None = None, lane: str = "main") -> Job:
+        """Queue `work`; returns the job at once (its handle: `handle(job)`): the job already held
+        for (client, request_id) if there is one.  Raises Busy at capacity."""
+        with self.submit_lock:
+            if request_id is not None:
+                held = self.find(client, request_id)
+                if held is not None:
+                    return held
+            with self.lock:
+                if self.max_active is not None and self.active >= self.max_active:
+                    retry = self._retry_after()
+                    raise Busy(f"{self.svc.name} is at capacity: {self.active} jobs queued or running "
+                               f"(at most {self.max_active}); nothing was queued, retry after {retry:g} s", retry)
+                self.active += 1
+            job = Job(kind, request, client=client, request_id=request_id, lane=lane)
+            job.parts["progress"] = schemas.progress(job.id, "queued", "queued", 0.0)
+            try:
+                if self.db is not None:
+                    self.db.insert(JobRecord(job.id, kind, lane, client, request_id, request, "queued",
+                                             dict(job.parts), job.created, job.created))
+            except Unavailable:
+                with self.lock:
+                    self.active -= 1
+                raise
+            with self.lock:
+                self.jobs[job.id] = job
+                if request_id is not None:
+                    self.by_request[(client, request_id)] = job.id
+        put_msg(self.svc.session, self.key(job, "progress"), job.parts["progress"])
+        self.lanes[lane].put(client, (job, work))
         return job
 
-    def _run(self, job: Job, work) -> None:
+    def find(self, client: str, request_id: str) -> Job | None:
+        """The job submitted with this client and request id, if the store still holds it."""
+        with self.lock:
+            return self.jobs.get(self.by_request.get((client, request_id), ""))
+
+    def _retry_after(self) -> float:
+        """Seconds until the next slot is likely free: one over the rate at which the lanes' busy workers
+        end jobs (a lane of 1 s A* jobs frees a slot sooner than one of 2-minute SCoTT jobs)."""
+        busy = collections.Counter(j.lane for j in self.jobs.values() if not j.done)
+        rate = sum(min(lane.workers, busy[name]) / self.run_s.get(name, 1.0) for name, lane in self.lanes.items())
+        return round(min(60.0, max(0.5, 1.0 / rate if rate else 1.0)), 1)
+
+    def _run(self, item) -> None:
+        job, work = item
         with self.lock:
             if job.done:  # cancelled while queued
                 return
             job.state = "running"
+        self._save(job, parts=False)
         t0 = time.time()
         self.progress(job, "started", 0.0)
         try:
@@ -135,20 +198,91 @@ class JobStore:
         except Exception as e:
             log.exception("job %s failed", job.id)
             self.end(job, "failed", schemas.error("internal", f"{type(e).__name__}: {e}", "internal"))
+        took = time.time() - t0
+        self.run_s[job.lane] = took if job.lane not in self.run_s else 0.9 * self.run_s[job.lane] + 0.1 * took
 
     def end(self, job: Job, state: str, error: dict) -> None:
         self.finish(job, state, schemas.job_result(job.id, state, error=error, request=job.request), error["message"])
 
     def finish(self, job: Job, state: str, result: dict, message: str) -> None:
+        """End the job: its result and last progress are kept (and written) before anyone is told."""
         with self.lock:
             if job.done:
                 return
+            job.parts["result"] = result
+            job.parts["progress"] = schemas.progress(job.id, state, state, 1.0, message)
             job.state = state
             waiters, job.waiters = job.waiters, []
-        self.set_part(job, "result", result)
-        self.progress(job, state, 1.0, message)
+            self.active -= 1
+            pruned = self._pruned(job)
+        self._save(job, pruned)
+        put_msg(self.svc.session, self.key(job, "result"), result)
+        put_msg(self.svc.session, self.key(job, "progress"), job.parts["progress"])
         for w in waiters:
             self._answer(job, w, w.on_done)
+
+    def _pruned(self, job: Job) -> list[str]:
+        """With the lock held: note `job` as finished; forget the oldest finished beyond `keep`.
+        Returns the ids to delete from the database now: in batches of PRUNE_BATCH (one delete
+        of many rows costs about what one of a single row does)."""
+        self.finished[job.id] = None
+        while len(self.finished) > self.keep:
+            old = self.jobs.pop(self.finished.popitem(last=False)[0], None)
+            if old is not None:
+                self.prune_due.append(old.id)
+                if old.request_id is not None:
+                    self.by_request.pop((old.client, old.request_id), None)
+        if len(self.prune_due) < PRUNE_BATCH:
+            return []
+        pruned, self.prune_due = self.prune_due, []
+        return pruned
+
+    def _save(self, job: Job, pruned: list[str] = (), parts: bool = True) -> None:
+        """Write the job's state (and its parts) to the database; a failed write is logged, the job goes on."""
+        if self.db is None:
+            return
+        with self.lock:
+            state, snapshot = job.state, dict(job.parts) if parts else None
+        try:
+            self.db.update(job.id, state, snapshot, prune=list(pruned))
+        except Unavailable as e:
+            log.error("job %s: %s", job.id, e.message)
+
+    def _restore(self, resume) -> None:
+        """Every job of the database back in memory; the unfinished ones resumed or ended `interrupted`."""
+        if self.db is None:
+            return
+        unfinished = []
+        for rec in self.db.load():
+            job = Job(rec.kind, rec.request, client=rec.client, request_id=rec.request_id,
+                      lane=rec.lane if rec.lane in self.lanes else next(iter(self.lanes)), job_id=rec.id,
+                      created=rec.created)
+            job.parts = rec.parts
+            self.jobs[job.id] = job
+            if rec.request_id is not None:
+                self.by_request[(rec.client, rec.request_id)] = job.id
+            if rec.state in FINAL:
+                job.state = rec.state
+                self.finished[job.id] = None
+            else:
+                self.active += 1
+                unfinished.append((job, rec.state))
+        pruned = []
+        while len(self.finished) > self.keep:  # `keep` may have been lowered since
+            pruned.append(self.finished.popitem(last=False)[0])
+            self.jobs.pop(pruned[-1], None)
+        self.db.delete(pruned)
+        for job, was in unfinished:
+            work = resume(job)
+            if work is None:
+                log.warning("job %s was %s when the %s stopped: ended interrupted", job.id, was, self.svc.name)
+                self.end(job, "failed", schemas.error(
+                    "interrupted", f"job {job.id} was {was} when the {self.svc.name} stopped, and this kind of "
+                    f"job ({job.kind}) is not resumed: submit it again", "unavailable"))
+            else:
+                log.info("job %s was %s when the %s stopped: resumed", job.id, was, self.svc.name)
+                self.progress(job, "resumed", 0.0, f"resumed after a restart of the {self.svc.name} (it was {was})")
+                self.lanes[job.lane].put(job.client, (job, work))
 
     def cancel(self, job: Job) -> None:
         """Ask the job to stop; a queued job ends at once, a running one when its work notices."""
@@ -162,10 +296,13 @@ class JobStore:
             self.end(job, "cancelled", schemas.error("cancelled", "cancelled before it started", "cancelled"))
 
     def set_part(self, job: Job, part: str, msg: dict) -> None:
-        """Keep and publish a part; a work function's plain dict becomes a message of kind `part`."""
+        """Keep and publish a part; a work function's plain dict becomes a message of kind `part`.
+        Every part but progress is written to the database too (the result is, when the job ends)."""
         if "v" not in msg:
             msg = {"v": schemas.V, "kind": part, "job": job.id, **msg}
         job.parts[part] = msg
+        if part != "progress":
+            self._save(job)
         put_msg(self.svc.session, self.key(job, part), msg)
 
     def progress(self, job: Job, stage: str, fraction: float, message: str = "") -> None:
@@ -175,6 +312,8 @@ class JobStore:
         msg = schemas.job_handle(job.id, job.kind, job.state,
                                  {part: self.key(job, part) for part in ("progress", "result", "cancel")})
         msg["progress"] = job.parts.get("progress")
+        if job.request_id is not None:
+            msg["request_id"] = job.request_id
         return msg
 
     def get(self, job_id: str) -> Job:

@@ -5,11 +5,17 @@ work on loopback, and explicit is what a deployment wants anyway); a liveliness
 token on dt/health/<service>/<instance> and a queryable on the same key with
 version and uptime; queryables whose handlers can never take the process down;
 clean shutdown on SIGTERM/SIGINT.
+
+Nothing received is trusted: a query's payload is bounded before it is read (`too_large`),
+subscriber callbacks are guarded (`guard`: bad input is logged and dropped, never raised into
+Zenoh), log lines escape what they quote (services/_logs.py), and a gain map is adopted only
+when the gainmap service signed it (`MapFollower`).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import concurrent.futures
 import dataclasses
 import importlib.metadata
@@ -25,12 +31,25 @@ from typing import Callable
 
 import zenoh
 
-from common import keys, schemas
+from common import keys, schemas, signing
 from common.errors import Cancelled, InputError, ScottError, Unavailable
+from common.scenes import MAX_WAYPOINTS, load_scene
+from services import _logs
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 VERSION = importlib.metadata.version("scott-dt")
 log = logging.getLogger("scott-dt")
+REFUSED: collections.Counter = collections.Counter()  # inputs this process dropped, by what (health: `refused`)
+
+
+def refuse(what: str, why: str) -> None:
+    """Drop an input that is not answered (a publication, a token): count it and log why.
+
+    >>> n = REFUSED["an example"]; refuse("an example", "it is bad"); REFUSED["an example"] - n
+    1
+    """
+    REFUSED[what] += 1
+    log.warning("ignored %s: %s", what, why)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +57,7 @@ class Reply:
     payload: bytes
     encoding: str
     key: str | None = None  # None: the query's own key (it must then be concrete)
+    attachment: bytes | None = None  # a service's signature (common/signing.py), where one is due
 
 
 DEFERRED = object()  # a handler's answer meaning: it keeps the query and replies later (`send`, `send_error`)
@@ -51,7 +71,8 @@ def msg_reply(msg: dict, params: dict, key: str | None = None) -> Reply:
 def send(query: zenoh.Query, reply: Reply) -> None:
     """Reply to a query and finalize it (the final reply goes out when the block ends)."""
     with query:
-        query.reply(reply.key or str(query.key_expr), reply.payload, encoding=reply.encoding)
+        query.reply(reply.key or str(query.key_expr), reply.payload, encoding=reply.encoding,
+                    attachment=reply.attachment)
 
 
 def send_error(query: zenoh.Query, params: dict, err: dict) -> None:
@@ -79,9 +100,24 @@ def zenoh_config(mode: str = "client", connect=(), listen=(), file: str | None =
     return config
 
 
-def put_msg(session: zenoh.Session, key: str, msg: dict) -> None:
-    """Publish a message; publications are always msgpack."""
-    session.put(key, schemas.encode(msg), encoding=schemas.MSGPACK)
+def put_msg(session: zenoh.Session, key: str, msg: dict, *, sign_with: bytes | None = None) -> None:
+    """Publish a message; publications are always msgpack.  `sign_with`: the service key, for what
+    only a service may publish (a gain map): its signature travels as the attachment."""
+    payload = schemas.encode(msg)
+    session.put(key, payload, encoding=schemas.MSGPACK,
+                attachment=None if sign_with is None else signing.sign(sign_with, key, payload))
+
+
+def signed_reply(service_key: bytes, query: zenoh.Query, reply: Reply, context: bytes = b"") -> Reply:
+    """`reply` to `query` with the service's signature over its key, `context` and payload
+    (common/signing.py); the receiver checks it with the key the reply arrives on."""
+    key = reply.key or str(query.key_expr)
+    return dataclasses.replace(reply, key=key, attachment=signing.sign(service_key, key, reply.payload, context))
+
+
+def attachment(sample) -> bytes | None:
+    """A sample's attachment as bytes (None when it has none)."""
+    return None if sample.attachment is None else sample.attachment.to_bytes()
 
 
 def get_replies(session: zenoh.Session, selector: str, *, payload: bytes | None = None, timeout: float,
@@ -105,9 +141,41 @@ def get_replies(session: zenoh.Session, selector: str, *, payload: bytes | None 
 
 
 def alive(session: zenoh.Session, service: str = "*", timeout: float = 2.0) -> list[tuple[str, str]]:
-    """(service, instance) of every live health token, from liveliness."""
+    """(service, instance) of every live health token, from liveliness (tokens with invalid names left out)."""
     key = keys.HEALTH_ALL if service == "*" else keys.health(service)
-    return sorted(keys.parse_health(str(r.ok.key_expr)) for r in session.liveliness().get(key, timeout=timeout) if r.ok)
+    return sorted(name for r in session.liveliness().get(key, timeout=timeout) if r.ok
+                  and (name := live_name(r.ok, keys.parse_health)) is not None)
+
+
+def live_name(sample, parse: Callable[[str], object]):
+    """`parse(key)` of a liveliness sample (a token's name), or None, with a warning, when the name is
+    invalid: an over-long or malformed token from anyone on the router never reaches a key.
+
+    >>> class Token: key_expr = "dt/lab/solvers/" + "x" * 65518
+    >>> live_name(Token, lambda k: keys.parse_solver("lab", k)) is None
+    True
+    """
+    try:
+        return parse(str(sample.key_expr))
+    except InputError as e:
+        refuse("a liveliness token", e.message)
+        return None
+
+
+def guard(callback: Callable, what: str) -> Callable:
+    """A subscriber callback that can never raise into Zenoh: bad input (InputError) is logged as
+    ignored, anything else logged as a bug; the subscriber goes on.
+
+    >>> guard(lambda s: schemas.decode(b"\\xc1"), "a test message")(None)
+    """
+    def guarded(sample):
+        try:
+            callback(sample)
+        except InputError as e:
+            refuse(what, e.message)
+        except Exception:
+            log.exception("handling %s failed", what)
+    return guarded
 
 
 def endpoints(text: str) -> list[str]:
@@ -121,7 +189,7 @@ def base_parser(service: str, doc: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"python -m services.{service}", description=doc)
     p.add_argument("--connect", default=env("SCOTT_DT_CONNECT", DEFAULT_CONNECT),
                    help="router endpoint(s), comma-separated (env SCOTT_DT_CONNECT)")
-    p.add_argument("--instance", default=env("SCOTT_DT_INSTANCE") or f"{socket.gethostname()}-{os.getpid()}",
+    p.add_argument("--instance", default=env("SCOTT_DT_INSTANCE") or f"{socket.gethostname()[:48]}-{os.getpid()}",
                    help="instance name, unique per service (env SCOTT_DT_INSTANCE)")
     p.add_argument("--scene", default=env("SCOTT_DT_SCENE", "lab"), help="scene name (env SCOTT_DT_SCENE)")
     p.add_argument("--config", default=env("SCOTT_DT_ZENOH_CONFIG") or None, metavar="FILE.json5",
@@ -135,8 +203,7 @@ class Service:
 
     def __init__(self, name: str, args: argparse.Namespace, *, details: Callable[[], dict] = dict,
                  config: zenoh.Config | None = None):
-        logging.basicConfig(level=args.log_level.upper(),
-                            format=f"%(asctime)s {name}/{args.instance} %(levelname)s %(message)s")
+        _logs.install(args.log_level, f"%(asctime)s {name}/{args.instance} %(levelname)s %(message)s")
         self.name, self.instance, self.scene = name, keys.chunk(args.instance, "instance"), args.scene
         self.started = time.time()
         self._details = details
@@ -144,18 +211,21 @@ class Service:
         self._pools: list[concurrent.futures.ThreadPoolExecutor] = []
         self._query = threading.local()  # when the query this worker thread answers arrived
         self._token = None
+        self.key = signing.service_key()  # signs and checks what only a service may say
         self.session = zenoh.open(config or zenoh_config("client", connect=endpoints(args.connect),
                                                          file=getattr(args, "config", None)))
 
     # -- queries ----------------------------------------------------------
-    def serve(self, key: str | list[str], handler: Callable[[zenoh.Query, dict], Reply], *, workers: int = 1):
+    def serve(self, key: str | list[str], handler: Callable[[zenoh.Query, dict], Reply], *, workers: int = 1,
+              max_payload: int = schemas.MAX_QUERY_BYTES):
         """Declare complete queryable(s) on key(s) sharing one pool of `workers` threads.
 
-        Complete: a BEST_MATCHING get then goes to one queryable, so a shared key gets exactly one answer."""
+        Complete: a BEST_MATCHING get then goes to one queryable, so a shared key gets exactly one answer.
+        A query whose payload is over `max_payload` bytes is refused `too_large` before it is read."""
         pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix=self.name)
         self._pools.append(pool)
         return [self.session.declare_queryable(
-                    k, lambda q: pool.submit(self._answer, handler, q, time.monotonic()), complete=True)
+                    k, lambda q: pool.submit(self._answer, handler, q, time.monotonic(), max_payload), complete=True)
                 for k in ([key] if isinstance(key, str) else key)]
 
     def remaining(self, wait_s: float) -> float:
@@ -163,7 +233,7 @@ class Service:
         waits at most this long answers inside Zenoh's 10 s however busy its pool is."""
         return max(0.0, wait_s - (time.monotonic() - self._query.arrived))
 
-    def _answer(self, handler, query: zenoh.Query, arrived: float) -> None:
+    def _answer(self, handler, query: zenoh.Query, arrived: float, max_payload: int = schemas.MAX_QUERY_BYTES) -> None:
         """Run a handler and reply: its Reply, or the error it raised with its class kept; a handler
         that returns DEFERRED keeps the query and replies later.  Whatever happens, the query is
         finalized exactly once."""
@@ -171,6 +241,8 @@ class Service:
         params = {}
         try:
             params = dict(query.parameters)
+            if query.payload is not None:
+                schemas.check_size(len(query.payload), max_payload, "query payload")
             reply = handler(query, params)
             if reply is not DEFERRED:
                 send(query, reply)
@@ -187,7 +259,7 @@ class Service:
     def _health(self, query, params) -> Reply:
         msg = schemas.health(self.name, self.instance, VERSION, self.started,
                              {"scene": self.scene, "pid": os.getpid(), "host": socket.gethostname(),
-                              **self._details()})
+                              **({"refused": dict(REFUSED)} if REFUSED else {}), **self._details()})
         return msg_reply(msg, params, keys.health(self.name, self.instance))
 
     # -- lifetime ---------------------------------------------------------
@@ -214,25 +286,72 @@ class Service:
         self.session.close()
 
 
+def scene_cells(scene: str) -> int:
+    """Waypoints of the scene's grid: no array of its gain map may be bigger (MAX_WAYPOINTS for a scene
+    this process cannot load).
+
+    >>> scene_cells("lab")
+    4416
+    """
+    try:
+        _, (ny, nx) = load_scene(scene).grid()
+        return ny * nx
+    except (InputError, OSError, ValueError):
+        return MAX_WAYPOINTS
+
+
+def map_from_sample(sample, service_key: bytes, max_cells: int):
+    """The gain map of a publication or reply, adopted only when it is what the gainmap service sent:
+    its size bounded by the scene's grid before it is read, its signature (the service key's, over
+    key and payload) checked before it is decoded, its arrays numeric and at most `max_cells`.
+    InputError otherwise: `too_large`, `bad_signature`, `bad_message`.
+
+    >>> import types
+    >>> forged = types.SimpleNamespace(key_expr="dt/lab/gainmap", payload=zenoh.ZBytes(b"\\x80"),
+    ...                                encoding=schemas.MSGPACK, attachment=None)
+    >>> map_from_sample(forged, bytes(32), scene_cells("lab"))
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: a gain map on dt/lab/gainmap without the gainmap service's signature
+    """
+    key = str(sample.key_expr)
+    max_bytes = 16 * max_cells + (1 << 20)  # gain and gain_db as f8, and the rest
+    schemas.check_size(len(sample.payload), max_bytes, f"a gain map on {key}")
+    payload = sample.payload.to_bytes()
+    if not signing.verify(service_key, key, payload, attachment(sample)):
+        raise InputError("bad_signature", f"a gain map on {key} without the gainmap service's signature")
+    msg = schemas.decode(payload, str(sample.encoding), max_bytes=max_bytes)
+    return schemas.gainmap_from_msg(msg, max_cells=max_cells)
+
+
 class MapFollower:
-    """The scene's gain map, kept current from dt/<scene>/gainmap publications (and a get at start)."""
+    """The scene's gain map, kept current from dt/<scene>/gainmap publications (and a get at start).
+
+    Only maps signed with the service key are adopted (`map_from_sample`): a forged map from any
+    client on the router is logged and dropped, and the current version stays."""
 
     KEEP = 4  # recent versions, so requests made just before a change still resolve
 
     def __init__(self, service: Service, on_change: Callable[[object], None] | None = None):
         self._session, self._key = service.session, keys.gainmap(service.scene)
+        self._service_key, self._max_cells = service.key, scene_cells(service.scene)
         self._maps: dict = {}
         self._current = None
         self._lock = threading.Lock()
         self._on_change = on_change
-        self._sub = self._session.declare_subscriber(self._key, self._on_sample)
+        self.refused = 0  # maps dropped: forged, unsigned, malformed, too large
+        self._guarded = guard(self._on_sample, "a gain map")
+        self._sub = self._session.declare_subscriber(self._key, self._guarded)
         self.fetch()
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            self._add(schemas.gainmap_from_msg(schemas.from_sample(sample)))
+            gmap = map_from_sample(sample, self._service_key, self._max_cells)
         except InputError as e:
-            log.warning("ignored a bad gain map publication: %s", e.message)
+            self.refused += 1
+            refuse("a gain map", e.message)
+            return
+        self._add(gmap)
 
     def _add(self, gmap) -> None:
         with self._lock:
@@ -248,7 +367,7 @@ class MapFollower:
     def fetch(self, timeout: float = 3.0) -> None:
         for reply in self._session.get(self._key, timeout=timeout):
             if reply.ok:
-                self._on_sample(reply.ok)
+                self._guarded(reply.ok)
 
     def current(self):
         if self._current is None:

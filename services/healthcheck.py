@@ -23,7 +23,8 @@ def main(argv=None) -> int:
     host = socket.gethostname()
     try:
         session = zenoh.open(zenoh_config("client", connect=endpoints(os.environ.get("SCOTT_DT_CONNECT",
-                                                                                      DEFAULT_CONNECT))))
+                                                                                      DEFAULT_CONNECT)),
+                                          file=os.environ.get("SCOTT_DT_ZENOH_CONFIG") or None))
     except zenoh.ZError as e:
         print(f"no router: {e}", file=sys.stderr)
         return 1

@@ -58,18 +58,23 @@ def test_resolved_services_match_the_launchers():
     launcher = Launcher("lab", "tcp/127.0.0.1:7447")
     assert {c.spec.name for c in launcher.children} == {ROUTER.name, *(s.name for s in SERVICES)}
     python_services = {name: s for name, s in resolved.items() if "services.healthcheck" in str(s.get("healthcheck"))}
-    assert set(python_services) == {s.name for s in SERVICES} | {"vlm-cloud"}
-    for spec in SERVICES:
-        s = resolved[spec.name]
+    launcher_instances = {c.instance: c for c in launcher.children}
+    assert set(python_services) == ({c.instance for c in launcher.children if c.spec.replicas > 1}
+                                    | {s.name for s in SERVICES if s.replicas == 1} | {"vlm-cloud"})
+    for name, s in python_services.items():
+        if name == "vlm-cloud":
+            continue
+        spec = next(spec for spec in SERVICES if name in (spec.name, *(f"{spec.name}-{k}" for k in range(9))))
+        if spec.replicas > 1:  # one compose service per instance, named and instance-named as the launcher's
+            assert s["environment"]["SCOTT_DT_INSTANCE"] == name and name in launcher_instances
         assert s["command"] == spec.command
         assert s["environment"]["SCOTT_DT_CONNECT"] == compose.ROUTER_ENDPOINT
         assert s["environment"]["SCOTT_DT_SCENE"] == "lab"
         assert spec.env.items() <= s["environment"].items()
-        assert s.get("deploy", {}).get("replicas", 1) == spec.replicas
         assert s["depends_on"]["router"]["condition"] == "service_healthy"
         assert s["restart"] == "unless-stopped"
         assert s["healthcheck"]["test"] == ["CMD", "python", "-m", "services.healthcheck", spec.name]
-        child = next(c for c in launcher.children if c.spec is spec)
+        child = launcher_instances.get(name) or next(c for c in launcher.children if c.spec is spec)
         assert spec.env.items() <= child.env.items()
     assert resolved["router"]["image"].startswith("eclipse/zenoh:")
     assert "8000:8000" in str(resolved["router"]["ports"]) or any(p.get("target") == 8000

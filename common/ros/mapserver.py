@@ -22,6 +22,7 @@ import yaml
 
 from common.errors import InputError
 from common.files import read_text_file
+from common.mapfiles import image_size
 from common.gainmap import GainMap
 from common.importers import load_occupancy
 from common.ros.convert import centre_origin, corner_origin
@@ -74,7 +75,9 @@ def _raw_layer(yaml_path: Path, shape, resolution: float, corner) -> np.ndarray:
                 np.allclose([float(v) for v in meta["origin"][:2]], corner) and abs(float(meta["origin"][2])) < 1e-6)
     except (KeyError, TypeError, ValueError, IndexError):
         same = False
-    image = cv2.imread(str(yaml_path.parent / str(meta["image"])), cv2.IMREAD_GRAYSCALE)
+    image_path = yaml_path.parent / str(meta["image"])
+    image_size(image_path, "bad_occupancy", "gain layer image")  # refuses a decompression bomb unread
+    image = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if not same or image is None or image.shape != tuple(shape):
         raise InputError("misaligned", f"the gain layer '{yaml_path}' does not cover the obstacle layer's cells")
     return image[::-1].astype(int)

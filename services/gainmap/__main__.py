@@ -1,8 +1,9 @@
 """gainmap: serves the DT's gain map and publishes a new version when the scene changes.
 
 inputs:  put dt/<scene>/config        scene_update: move access points -> recompute the map
-outputs: get dt/<scene>/gainmap       the current map (gainmap message, with its `source`)
-         put dt/<scene>/gainmap       every new version, for the planner, solvers and heatmap
+outputs: get dt/<scene>/gainmap       the current map (gainmap message, with its `source`), signed
+         put dt/<scene>/gainmap       every new version, for the planner, solvers and heatmap, signed
+                                      (the service key's HMAC in the attachment: followers adopt no other map)
          get dt/<scene>/config        the current scene (scene message)
 The first map is the shipped one (common.dtmap.default_gainmap).  A changed scene is remade
 the way the current map was made — its `source`: backend and sample count — unless
@@ -21,9 +22,10 @@ from common.dtmap import default_gainmap, recipe, updated_gainmap
 from common.errors import InputError
 from common.propagation import BACKENDS, sionna_rt
 from common.scenes import load_scene
-from services._runtime import Service, base_parser, msg_reply, put_msg
+from services._runtime import Service, base_parser, guard, msg_reply, put_msg, refuse, signed_reply
 
 log = logging.getLogger("scott-dt")
+MAX_UPDATE_BYTES = 64 << 10  # a scene update: a few access-point moves
 
 
 class SceneMap:
@@ -61,15 +63,19 @@ class GainmapService:
         self.map_key, self.config_key = keys.gainmap(args.scene), keys.scene_config(args.scene)
         # one recomputation at a time, in order: the last put wins
         self.worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="recompute")
-        self.svc.serve(self.map_key, lambda q, p: msg_reply(schemas.gainmap_msg(self.state.gmap), p, self.map_key))
-        self.svc.serve(self.config_key, self.scene_info)
-        self.sub = self.svc.session.declare_subscriber(self.config_key, self.on_config)
+        self.svc.serve(self.map_key, self.current_map)
+        self.svc.serve(self.config_key, self.scene_info, max_payload=MAX_UPDATE_BYTES)
+        self.sub = self.svc.session.declare_subscriber(self.config_key, guard(self.on_config, "a scene update"))
         st = self.state
         log.info("map %s made by %s; scene updates recompute with %s%s", st.gmap.version, st.gmap.source,
                  st.backend, f" ({st.samples:,} rays per access point)" if st.samples else "")
         if st.backend == "sionna" and not sionna_rt.available():
             log.warning("scene updates need sionna-rt, which is not installed: start with --backend model")
         self.publish()
+
+    def current_map(self, query, params):
+        """The current map, signed: a follower adopts it as it adopts a publication."""
+        return signed_reply(self.svc.key, query, msg_reply(schemas.gainmap_msg(self.state.gmap), params, self.map_key))
 
     def scene_info(self, query, params):
         st = self.state
@@ -78,9 +84,9 @@ class GainmapService:
 
     def on_config(self, sample):
         try:
-            moves = schemas.scene_update_moves(schemas.from_sample(sample))
+            moves = schemas.scene_update_moves(schemas.from_sample(sample, max_bytes=MAX_UPDATE_BYTES))
         except InputError as e:
-            log.warning("ignored a scene update: %s", e.message)
+            refuse("a scene update", e.message)
             return
         self.worker.submit(self.apply, moves)
 
@@ -101,7 +107,7 @@ class GainmapService:
         self.publish()
 
     def publish(self):
-        put_msg(self.svc.session, self.map_key, schemas.gainmap_msg(self.state.gmap))
+        put_msg(self.svc.session, self.map_key, schemas.gainmap_msg(self.state.gmap), sign_with=self.svc.key)
 
 
 def parser():

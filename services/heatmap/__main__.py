@@ -4,6 +4,8 @@ inputs:  dt/<scene>/gainmap                 followed (subscription + get)
          get dt/<scene>/heatmap?width=800;job=<id>|<id>;start=X,Y;goal=X,Y;focus=x,y,r|...;title=...
          get dt/<scene>/jobs/<id>/result    the paths of the jobs named by job=
 outputs: reply image/png
+Parameters are checked before anything is drawn or fetched: width in the renderer's range
+(schemas.HEATMAP_WIDTH), start, goal and focus discs on the map, job ids that are valid names.
 """
 
 import collections
@@ -32,7 +34,12 @@ class HeatmapService:
 
     def render(self, query, params):
         q = schemas.parse_heatmap_params(params)
+        for job_id in q.jobs:
+            keys.chunk(job_id, "job id")
         gmap = self.maps.current()
+        schemas.on_map(gmap, q.start, "start")
+        schemas.on_map(gmap, q.goal, "goal")
+        schemas.focus_on_map(gmap, q.focus)
         cache_key = (gmap.version, q)  # a finished job's result never changes, so its id is enough
         with self.lock:
             png = self.cache.get(cache_key)

@@ -14,6 +14,15 @@ outputs: reply job handle (or, with wait, the result when it comes within the wa
 Methods come from the registry (common/methods.py): solver-side ones go to a solver instance,
 planner-side ones (SCoTT, SCoTT-DP-WA*) run here and call the VLM (services/planner/runs.py).
 Nothing long holds a query open.
+
+Jobs (services/_jobs.py) persist in `<state-dir>/planner-<scene>-jobs.sqlite`.  After a restart,
+an unfinished solver-side job (A*, N-WA*, DP-WA*: cheap, deterministic) is resumed — re-run under
+the same id — and an unfinished SCoTT, SCoTT-DP-WA* or spoken-request job is ended `interrupted`
+(its VLM conversation is gone, and re-running it would spend the model's time twice unasked).
+A plan or ask may carry `request_id` (and `client`): a retried submit returns the same job.
+Beyond --max-queued queued-or-running jobs a submit is refused `busy` with a retry hint; VLM jobs
+run in their own lane of --vlm-concurrency, round-robin across clients.  A job waits up to
+--solver-wait for a solver to come back before it fails `no_solver`.
 """
 
 import itertools
@@ -21,6 +30,7 @@ import logging
 import os
 import sys
 import threading
+import time
 import urllib.parse
 from pathlib import Path
 
@@ -28,13 +38,16 @@ import zenoh
 
 from common import keys, methods, schemas
 from common.dtmap import cache_root
-from common.errors import InputError, Unavailable
+from common.errors import Busy, Cancelled, InputError, Unavailable
+from services._jobdb import JobDB
 from services._jobs import JobStore
+from services._submit import refuse_busy, request_identity
 from services._runtime import MapFollower, Service, base_parser, msg_reply
 from services.planner.runs import Runs
 from services.planner.vlm import VlmSites
 
 log = logging.getLogger("scott-dt")
+IDENTITY = ("request_id", "client")  # a submit's idempotency key, not a method parameter
 
 
 class SolverPool:
@@ -48,6 +61,11 @@ class SolverPool:
 
     def on_token(self, sample):
         instance = str(sample.key_expr).rsplit("/", 1)[1]
+        try:
+            keys.chunk(instance, "instance")  # a name no solve key can be built from is no solver
+        except InputError:
+            log.warning("ignored a solver token with an unusable name (%d characters)", len(instance))
+            return
         with self.lock:
             (self.live.add if sample.kind == zenoh.SampleKind.PUT else self.live.discard)(instance)
         log.info("solver %s %s (%d live)", instance, "up" if sample.kind == zenoh.SampleKind.PUT else "gone",
@@ -64,36 +82,66 @@ class SolverPool:
         k = next(self.turn) % len(live)
         return live[k:] + live[:k]
 
+    def wait(self, deadline: float, should_stop, exclude=(), poll_s: float = 0.1) -> bool:
+        """Wait until an instance not in `exclude` is live (True) or time.monotonic() passes
+        `deadline` (False); raises Cancelled once `should_stop()`."""
+        while not set(self.names()) - set(exclude):
+            if should_stop():
+                raise Cancelled("cancelled", "cancelled on request")
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)
+        return True
+
 
 class PlannerService:
     def __init__(self, args):
         self.args = args
         self.svc = Service("planner", args, details=lambda: {
             "map_version": self.maps.version, "solvers": self.solvers.names(), "jobs": len(self.jobs.jobs),
+            "jobs_active": self.jobs.active,
             "vlm": self.sites.message()})
         self.maps = MapFollower(self.svc)
         self.solvers = SolverPool(self.svc.session, args.scene)
         self.sites = VlmSites(self.svc, Path(args.state_dir) / f"planner-{args.scene}-vlm.json",
                               [s.strip() for s in args.vlm_order.split(",") if s.strip()])
         self.runs = Runs(self)
-        self.jobs = JobStore(self.svc, keys.jobs(args.scene), keep=args.keep, workers=args.job_workers)
+        self.jobs = JobStore(self.svc, keys.jobs(args.scene), keep=args.keep,
+                             lanes={"main": args.job_workers, "vlm": args.vlm_concurrency},
+                             db=JobDB(Path(args.state_dir) / f"planner-{args.scene}-jobs.sqlite"),
+                             max_active=args.max_queued, resume=self.resume)
         self.svc.serve(keys.plan(args.scene), self.plan, workers=4)
         self.svc.serve(keys.ask(args.scene), self.ask, workers=2)
 
     # -- queries ----------------------------------------------------------
     def plan(self, query, params):
-        q = schemas.parse_plan_params(params, self.args.default_method)
+        client, request_id = request_identity(params)
+        q = schemas.parse_plan_params({k: v for k, v in params.items() if k not in IDENTITY},
+                                      self.args.default_method)
         spec = methods.method(q.method)
+        held = request_id and self.jobs.find(client, request_id)
+        if held:  # a retried submit: the same job, whatever changed since
+            return self.answer(query, params, held, q.wait_s)
         gmap = self.maps.current()
         gmap.snap(*q.request.start, what="start")
         gmap.snap(*q.request.goal, what="goal")
-        if (spec.runs_on == "solver" or spec.name == "scott-dpwastar") and not self.solvers.names():
-            raise Unavailable("no_solver", f"no solver instance is alive for scene '{self.svc.scene}'")
+        schemas.focus_on_map(gmap, q.request.focus)  # refused here, not after the job is accepted
         if spec.needs_vlm and not self.sites.candidates():
             raise Unavailable("no_vlm", f"method {spec.name} needs a VLM site, and none is live "
                               f"(configured: {' > '.join(self.sites.config['order'])}; see `scott-dt vlm status`)")
-        job = self.jobs.submit(q.method, schemas.plan_request_msg(q.method, q.request, gmap.version), self.runs.run)
+        try:
+            job = self.jobs.submit(q.method, schemas.plan_request_msg(q.method, q.request, gmap.version),
+                                   self.runs.run, client=client, request_id=request_id,
+                                   lane="vlm" if spec.needs_vlm else "main")
+        except Busy as e:
+            return refuse_busy(query, params, e)
         return self.answer(query, params, job, q.wait_s)
+
+    def resume(self, job):
+        """The work that re-runs an unfinished job found after a restart: solver-side methods only."""
+        if job.kind in methods.NAMES and methods.method(job.kind).runs_on == "solver":
+            return self.runs.run
+        return None
 
     def ask(self, query, params):
         """A spoken request: `text` (payload `{"kind": "ask", "text": ...}`, or a percent-encoded selector)."""
@@ -103,9 +151,17 @@ class PlannerService:
             text = urllib.parse.unquote(params.get("text") or "")
         if not isinstance(text, str) or not text.strip() or len(text) > 2000:
             raise InputError("missing_param", "ask needs the request as text (1-2000 characters)")
+        client, request_id = request_identity(params)
+        held = request_id and self.jobs.find(client, request_id)
+        if held:
+            return self.answer(query, params, held, schemas.parse_wait(params.get("wait")))
         if not self.sites.candidates():
             raise Unavailable("no_vlm", "a spoken request needs a VLM site, and none is live")
-        job = self.jobs.submit("ask", {"text": text}, self.runs.run_ask)
+        try:
+            job = self.jobs.submit("ask", {"text": text}, self.runs.run_ask, client=client, request_id=request_id,
+                                   lane="vlm")
+        except Busy as e:
+            return refuse_busy(query, params, e)
         return self.answer(query, params, job, schemas.parse_wait(params.get("wait")))
 
     def answer(self, query, params, job, wait_s: float):
@@ -123,6 +179,14 @@ def main(argv=None) -> int:
     p.add_argument("--default-method", default=env("SCOTT_DT_METHOD", "dpwastar"), choices=methods.NAMES)
     p.add_argument("--job-workers", type=int, default=int(env("SCOTT_DT_JOB_WORKERS", "16")),
                    help="jobs run at a time (env SCOTT_DT_JOB_WORKERS)")
+    p.add_argument("--max-queued", type=int, default=int(env("SCOTT_DT_MAX_QUEUED", "256")),
+                   help="queued + running jobs beyond which a plan is refused `busy` (env SCOTT_DT_MAX_QUEUED)")
+    p.add_argument("--vlm-concurrency", type=int, default=int(env("SCOTT_DT_VLM_CONCURRENCY", "4")),
+                   help="SCoTT and spoken-request jobs run at a time, fair across clients: the VLM sites' "
+                        "capacity (a VLM service answers 4 at a time by default; env SCOTT_DT_VLM_CONCURRENCY)")
+    p.add_argument("--solver-wait", type=float, default=float(env("SCOTT_DT_SOLVER_WAIT", "30")),
+                   help="seconds a job waits for a solver to come back before failing no_solver "
+                        "(env SCOTT_DT_SOLVER_WAIT)")
     p.add_argument("--keep", type=int, default=int(env("SCOTT_DT_KEEP_JOBS", "1000")),
                    help="finished jobs kept for later fetching (env SCOTT_DT_KEEP_JOBS)")
     p.add_argument("--solve-timeout", type=float, default=float(env("SCOTT_DT_SOLVE_TIMEOUT", "600")),
@@ -133,7 +197,8 @@ def main(argv=None) -> int:
     p.add_argument("--vlm-timeout", type=float, default=float(env("SCOTT_VLM_TIMEOUT", "120")),
                    help="seconds one model call may take (env SCOTT_VLM_TIMEOUT)")
     p.add_argument("--state-dir", default=env("SCOTT_DT_STATE_DIR") or str(cache_root() / "state"),
-                   help="where the planner keeps state across restarts: the VLM choice (env SCOTT_DT_STATE_DIR)")
+                   help="where the planner keeps state across restarts: the VLM choice, the jobs "
+                        "(env SCOTT_DT_STATE_DIR)")
     return PlannerService(p.parse_args(argv)).svc.run()
 
 

@@ -8,17 +8,18 @@ from __future__ import annotations
 import logging
 import time
 
-from common import keys, methods, schemas
+from common import keys, methods, schemas, signing
 from common.errors import InputError, Timeout, Unavailable
 from common.focus import FocusArea
 from common.planners.base import PlanRequest
 from common.scenes import load_scene
 from common.scott import parse_request, run_scott
 from services._jobs import JobContext
-from services._runtime import get_replies
+from services._runtime import attachment, get_replies
 from services.planner.vlm import SiteAsk
 
 log = logging.getLogger("scott-dt")
+VANISH_SETTLE_S = 0.5  # after an instance vanished, before the next try: liveliness catches up
 
 
 class Runs:
@@ -27,22 +28,59 @@ class Runs:
 
     # -- solver-side methods ------------------------------------------------
     def solve(self, ctx: JobContext, request: dict) -> tuple[dict, str, float]:
-        """One solve on the next live instance; once more on another if that one vanishes meanwhile."""
+        """One solve on the next live instance, with the answer's signature checked.
+
+        No live solver: wait up to --solver-wait for one.  The instance vanishes mid-solve (no
+        answer, before the timeout): once more on another (or the same, once it is back); twice:
+        `no_solver`.  An unsigned or forged answer: that instance is dropped from this job and the
+        next one tried; when none gives a valid answer, `bad_solver`."""
         p = self.p
         payload = schemas.encode(dict(request, job=ctx.id))
-        for instance in p.solvers.order()[:2]:
+        context = signing.request_context(payload)
+        deadline = time.monotonic() + p.args.solver_wait
+        vanished: list[str] = []
+        forged: list[str] = []
+        while True:
+            live = [i for i in p.solvers.order() if i not in forged]
+            if not live:
+                if p.solvers.wait(deadline, ctx.should_stop, exclude=forged):
+                    continue
+                break
+            instance = next((i for i in live if i not in vanished), live[0])
             ctx.progress("solve", 0.1, f"{request['method']} on solver {instance}")
             t0 = time.perf_counter()
             key = keys.solve_instance(p.svc.scene, instance, request["method"])
             replies = get_replies(p.svc.session, key, payload=payload, timeout=p.args.solve_timeout,
                                   should_stop=ctx.should_stop)
             elapsed = time.perf_counter() - t0
+            for reply in replies:
+                if reply.ok is None:
+                    schemas.from_reply(reply)  # the solver's own error (stale map, bad request): the job's
+                if signing.verify(p.svc.key, str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
+                                  attachment(reply.ok), context):
+                    return schemas.from_reply(reply), instance, elapsed
             if replies:
-                return schemas.from_reply(replies[0]), instance, elapsed
+                log.warning("solver %s gave an unsigned or forged answer for job %s: ignored", _clean(instance),
+                            ctx.id)
+                forged.append(instance)
+                continue
             if elapsed >= 0.95 * p.args.solve_timeout:  # silent all along: a timeout, no second copy
-                raise Timeout("timeout", f"solver {instance} did not answer within {p.args.solve_timeout:g} s")
-            log.warning("solver %s vanished during job %s; handing it to another", instance, ctx.id)
-        raise Unavailable("no_solver", f"no solver instance answered for scene '{p.svc.scene}'")
+                raise Timeout("timeout", f"solver {_clean(instance)} did not answer within "
+                              f"{p.args.solve_timeout:g} s")
+            vanished.append(instance)
+            if len(vanished) >= 2:
+                raise Unavailable("no_solver", f"the solver vanished during the solve twice "
+                                  f"({', '.join(map(_clean, vanished))}); not tried again")
+            log.warning("solver %s vanished during job %s; handing it to another", _clean(instance), ctx.id)
+            settle = time.monotonic() + VANISH_SETTLE_S  # the pool hears of the loss (a router's: of all)
+            while time.monotonic() < settle and not ctx.should_stop():
+                time.sleep(0.05)
+            deadline = time.monotonic() + p.args.solver_wait
+        if forged:
+            raise Unavailable("bad_solver", f"no solver gave a validly signed answer (ignored: "
+                              f"{', '.join(map(_clean, forged))}); is the service key shared?")
+        raise Unavailable("no_solver", f"no solver instance of scene '{p.svc.scene}' was alive within "
+                          f"{p.args.solver_wait:g} s")
 
     def run_solver(self, ctx: JobContext, request: dict | None = None) -> dict:
         request = request or ctx.job.request
@@ -167,6 +205,16 @@ class Runs:
         if spec.runs_on == "solver":
             return self.run_solver(ctx, request)
         return (self.run_scott if spec.name == "scott" else self.run_scott_dpwastar)(ctx, request)
+
+
+def _clean(name: str, limit: int = 64) -> str:
+    """A peer-chosen name made safe for one log line: printable characters only, cut to `limit`.
+
+    >>> _clean("solver-1\\nFAKE LOG LINE")
+    'solver-1?FAKE LOG LINE'
+    """
+    text = "".join(c if c.isprintable() else "?" for c in name)
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def _brief(r: dict) -> dict:

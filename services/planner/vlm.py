@@ -20,9 +20,10 @@ from common import keys, schemas
 from common.errors import InputError, Timeout, Unavailable
 from common.files import write_atomic
 from common.scott import Answer
-from services._runtime import get_replies, msg_reply
+from services._runtime import get_replies, guard, live_name, msg_reply, refuse
 
 log = logging.getLogger("scott-dt")
+MAX_CONFIG_BYTES = 16 << 10  # a VLM config: a few site names
 
 
 class VlmSites:
@@ -31,30 +32,35 @@ class VlmSites:
         self.lock = threading.Lock()
         self.live: set[str] = set()
         self.config = self._load() or schemas.vlm_config(default_order[0], default_order)
-        self.tokens = svc.session.liveliness().declare_subscriber(keys.vlm_sites(), self._on_token, history=True)
-        svc.serve(keys.VLM_CONFIG, lambda q, p: msg_reply(self.message(), p, keys.VLM_CONFIG))
-        self.sub = svc.session.declare_subscriber(keys.VLM_CONFIG, self._on_put)
+        self.tokens = svc.session.liveliness().declare_subscriber(keys.vlm_sites(), guard(self._on_token, "a VLM site"),
+                                                                  history=True)
+        svc.serve(keys.VLM_CONFIG, lambda q, p: msg_reply(self.message(), p, keys.VLM_CONFIG),
+                  max_payload=MAX_CONFIG_BYTES)
+        self.sub = svc.session.declare_subscriber(keys.VLM_CONFIG, guard(self._on_put, "a VLM config"))
 
     def _load(self) -> dict | None:
         try:
-            return schemas.vlm_config_from_msg(json.loads(self.state_file.read_text()))
+            return schemas.vlm_config_from_msg(schemas.decode(self.state_file.read_bytes(), schemas.JSON,
+                                                              max_bytes=MAX_CONFIG_BYTES))
         except FileNotFoundError:
             return None
-        except (ValueError, InputError) as e:
+        except (OSError, InputError) as e:
             log.warning("ignored the VLM state file %s: %s", self.state_file, e)
             return None
 
     def _on_token(self, sample) -> None:
-        site = keys.parse_vlm_site(str(sample.key_expr))
+        site = live_name(sample, keys.parse_vlm_site)
+        if site is None:
+            return
         with self.lock:
             (self.live.add if sample.kind == zenoh.SampleKind.PUT else self.live.discard)(site)
         log.info("VLM site %s %s", site, "up" if sample.kind == zenoh.SampleKind.PUT else "gone")
 
     def _on_put(self, sample) -> None:
         try:
-            config = schemas.vlm_config_from_msg(schemas.from_sample(sample))
+            config = schemas.vlm_config_from_msg(schemas.from_sample(sample, max_bytes=MAX_CONFIG_BYTES))
         except InputError as e:
-            log.warning("ignored a VLM config: %s", e.message)
+            refuse("a VLM config", e.message)
             return
         with self.lock:
             self.config = config

@@ -9,6 +9,10 @@ inputs:  get dt/<scene>/robot/<id>/navigate     payload a navigate message (a pa
 outputs: reply a drive job handle;  put dt/<scene>/robot/<id>/pose at >= 10 Hz of simulated time
          put dt/<scene>/drives/<id>/{progress,result}
 One thread steps the physics while any drive runs; every robot of the scene shares one world.
+Drive jobs persist in `<state-dir>/robot-<scene>-jobs.sqlite` (services/_jobs.py): after a restart
+a finished drive still answers, an unfinished one is ended `interrupted` (the simulated world it
+drove in is gone).  A navigate may carry `request_id` (and `client`): a retried one returns the
+same drive job instead of starting another.
 """
 
 from __future__ import annotations
@@ -21,17 +25,22 @@ import threading
 
 import math
 
+from pathlib import Path
+
 from common import keys, schemas
+from common.dtmap import cache_root
 from common.errors import Cancelled, InputError
 from common.robot.params import RANGES, RobotParams
 from common.robot.paths import check_path
 from common.robot.world import World
 from common.scenes import Scene, load_scene
+from services._jobdb import JobDB
 from services._jobs import JobContext, JobStore
+from services._submit import request_identity
 from services._runtime import MapFollower, Service, base_parser, get_replies, msg_reply, put_msg
 
 log = logging.getLogger("scott-dt")
-SELECTOR = {"job", "reset", "threshold", "encoding", "_raw"}
+SELECTOR = {"job", "reset", "threshold", "encoding", "_raw", "request_id", "client"}
 
 
 class RobotService:
@@ -48,7 +57,8 @@ class RobotService:
         self.pending_map = None
         self.maps = MapFollower(self.svc, on_change=self.on_map)
         self.on_map(self.maps.wait(args.map_timeout))
-        self.jobs = JobStore(self.svc, keys.drives(args.scene), parts=keys.DRIVE_PARTS, workers=max(2, len(self.ids)))
+        self.jobs = JobStore(self.svc, keys.drives(args.scene), parts=keys.DRIVE_PARTS, workers=max(2, len(self.ids)),
+                             db=JobDB(Path(args.state_dir) / f"robot-{args.scene}-jobs.sqlite"))
         self.svc.serve([keys.robot(args.scene, "*", "navigate"), keys.robot(args.scene, "*", "trajectory")],
                        self.query, workers=2)
         for target in (self.physics, self.publish):
@@ -109,6 +119,10 @@ class RobotService:
             if robot_id not in self.last:
                 raise InputError("not_ready", f"robot '{robot_id}' has not finished a drive yet")
             return msg_reply(self.last[robot_id], params)
+        client, request_id = request_identity(params)
+        held = request_id and self.jobs.find(client, request_id)
+        if held:  # a retried navigate: the drive it started, not a second one
+            return msg_reply(self.jobs.handle(held), params)
         msg = schemas.from_sample(query) if query.payload is not None else self.selector(params)
         if msg.get("kind") != "navigate":
             raise InputError("bad_message", f"expected a 'navigate' message, got '{msg.get('kind')}'")
@@ -125,8 +139,14 @@ class RobotService:
             raise
         request = {"robot": robot_id, "path": path, "threshold": threshold, "plan_job": planner_job,
                    "params": robot.to_dict(), "map_version": self.maps.version}
-        job = self.jobs.submit("navigate", request,
-                               lambda ctx: self.follow(ctx, robot_id, mission, progress, request))
+        try:
+            job = self.jobs.submit("navigate", request,
+                                   lambda ctx: self.follow(ctx, robot_id, mission, progress, request),
+                                   client=client, request_id=request_id)
+        except BaseException:  # the drive could not be recorded: stop it, nobody could follow it
+            mission.cancel()
+            self.idle(robot_id)
+            raise
         return msg_reply(self.jobs.handle(job), params)
 
     def selector(self, params: dict) -> dict:
@@ -229,6 +249,8 @@ def main(argv=None) -> int:
     p.add_argument("--robots", default=env("SCOTT_DT_ROBOTS", "r1,r2"), help="robot ids (env SCOTT_DT_ROBOTS)")
     p.add_argument("--map-timeout", type=float, default=float(env("SCOTT_DT_MAP_TIMEOUT", "60")),
                    help="seconds to wait for the first gain map (env SCOTT_DT_MAP_TIMEOUT)")
+    p.add_argument("--state-dir", default=env("SCOTT_DT_STATE_DIR") or str(cache_root() / "state"),
+                   help="where the robot keeps its drive jobs across restarts (env SCOTT_DT_STATE_DIR)")
     return RobotService(p.parse_args(argv)).svc.run()
 
 

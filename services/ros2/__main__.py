@@ -32,7 +32,7 @@ from common import keys, schemas
 from common.errors import InputError, ScottError, Unavailable
 from common.ros import convert, naming, nav2
 from common.ros.types import decode, encode
-from services._runtime import MapFollower, Service, base_parser, get_replies
+from services._runtime import MapFollower, Service, base_parser, get_replies, guard
 from services.ros2.action import PathAction
 from services.ros2.bus import RosNode
 
@@ -69,8 +69,8 @@ class Ros2Service:
                                          *(naming.resolve(f"{r}/{leaf}", self.ns) for r in self.robots)))
         self.action = PathAction(self.node, self.topics["action"], self.plan_goal, self.cancel_job, frame=args.frame)
         session = self.svc.session
-        self.subs = [session.declare_subscriber(keys.job_results(args.scene), self.on_result),
-                     session.declare_subscriber(keys.robot_poses(args.scene), self.on_pose)]
+        self.subs = [session.declare_subscriber(keys.job_results(args.scene), guard(self.on_result, "a job result")),
+                     session.declare_subscriber(keys.robot_poses(args.scene), guard(self.on_pose, "a robot pose"))]
         self.maps = MapFollower(self.svc, on_change=self.on_map)
         threading.Thread(target=self.forward_poses, name="poses", daemon=True).start()
 

@@ -5,12 +5,16 @@ listens: --listen (env SCOTT_DT_LISTEN), e.g. tcp/0.0.0.0:7447; --connect meshes
          (env SCOTT_DT_ROUTERS): routers that know each other route queries, publications and
          liveliness between their hosts, so a solver behind another host's router joins the
          planner's pool (docs/DEPLOY.md).  --config takes a Zenoh json5 file, e.g.
-         deploy/zenohd-cloud.json5; the flags' endpoints are set over it.
+         deploy/zenohd-cloud.json5; the flags' endpoints are set over it.  The secure profile's config
+         (deploy/secure: TLS with client certificates, access control) comes the same way.
 In docker-compose the eclipse/zenoh image takes this role, with its REST plugin on :8000.
 """
 
+import json
 import os
 import sys
+
+import zenoh
 
 from services._runtime import Service, base_parser, endpoints, zenoh_config
 
@@ -22,8 +26,22 @@ def main(argv=None) -> int:
                    help="endpoint(s) to listen on, comma-separated (env SCOTT_DT_LISTEN)")
     args = p.parse_args(argv)
     config = zenoh_config("router", connect=endpoints(args.connect), listen=endpoints(args.listen), file=args.config)
+    secured = access_control_on(config)
     return Service("router", args, config=config,
-                   details=lambda: {"listen": args.listen, "routers": endpoints(args.connect)}).run()
+                   details=lambda: {"listen": args.listen, "routers": endpoints(args.connect),
+                                    "access_control": secured}).run()
+
+
+def access_control_on(config) -> bool:
+    """Whether the config turns Zenoh's access control on (the secure profile, docs/SECURITY.md).
+
+    >>> access_control_on(zenoh_config("router"))
+    False
+    """
+    try:
+        return json.loads(config.get_json("access_control/enabled")) is True
+    except zenoh.ZError:  # no such section in this zenoh's config
+        return False
 
 
 if __name__ == "__main__":

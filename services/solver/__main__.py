@@ -5,9 +5,13 @@ inputs:  dt/<scene>/gainmap                       followed (subscription + get),
          get dt/<scene>/solve/<method>/@<inst>    this instance (the planner spreads load over these)
              payload: a plan_request message, or selector parameters start, goal, gain, focus, ...
          put dt/<scene>/jobs/<id>/cancel          a cancelled planner job: its running solve stops
-outputs: reply plan_result;  liveliness dt/<scene>/solvers/<inst> (the planner's pool of instances)
+outputs: reply plan_result, signed (the service key's HMAC over key, request and answer, in the attachment);
+         liveliness dt/<scene>/solvers/<inst> (the planner's pool of instances)
          put dt/<scene>/jobs/<id>/progress        the search's progress, for a request that names its job
 Run several instances, on one host or many, to share the load.
+Every request is checked before a search starts: a concrete key of a solver-side method, a well-formed
+plan_request (or selector), parameters within the registry's ranges (common/methods.py: the same caps
+as the planner's, time_limit <= 120 s included), focus discs on the map, a valid job id.
 """
 
 import logging
@@ -17,11 +21,11 @@ import threading
 
 import numpy as np
 
-from common import keys, methods, schemas
+from common import keys, methods, schemas, signing
 from common.errors import InputError
 from common.planners import PlanRequest, plan
 from common.planners.warm import warm
-from services._runtime import MapFollower, Service, base_parser, msg_reply, put_msg
+from services._runtime import MapFollower, Service, base_parser, guard, msg_reply, put_msg, signed_reply
 
 log = logging.getLogger("scott-dt")
 
@@ -36,7 +40,8 @@ class SolverService:
         self.warm(self.maps.wait(args.map_timeout))  # joins the pool ready: map in hand, kernels compiled
         scene, instance = args.scene, self.svc.instance
         self.running: dict[str, threading.Event] = {}  # planner job id -> its solve's stop flag
-        self.cancels = self.svc.session.declare_subscriber(keys.job(scene, "*", keys.CANCEL), self.on_cancel)
+        self.cancels = self.svc.session.declare_subscriber(keys.job(scene, "*", keys.CANCEL),
+                                                     guard(self.on_cancel, "a cancel"))
         self.svc.serve([keys.solve(scene), keys.solve_instance(scene, instance)], self.solve, workers=args.workers)
         self.pool_token = self.svc.session.liveliness().declare_token(keys.solvers(scene, instance))
 
@@ -56,18 +61,24 @@ class SolverService:
             stop.set()
 
     def solve(self, query, params):
-        method = str(query.key_expr).split("/")[3]  # dt/<scene>/solve/<method>[/@<instance>]
-        job = None
-        if query.payload is not None:
-            msg = schemas.from_sample(query)
+        method, _ = keys.parse_solve(self.svc.scene, str(query.key_expr))  # dt/<scene>/solve/<method>[/@<inst>]
+        spec = methods.method(method)
+        if spec.runs_on != "solver":
+            raise InputError("unknown_method", f"method '{method}' runs in the planner service, not on a solver "
+                             f"(here: {', '.join(methods.names('solver'))})")
+        job, payload = None, None if query.payload is None else query.payload.to_bytes()
+        if payload is not None:
+            msg = schemas.decode(payload, str(query.encoding))
             method_in, req, version = schemas.plan_request_from_msg(msg)
             if method_in != method:
-                raise InputError("bad_message", f"request for '{method_in}' sent to the '{method}' key")
+                raise InputError("bad_message", f"request for {schemas.shown(method_in)} sent to the '{method}' key")
+            job = msg.get("job") and keys.chunk(msg["job"], "job id")
             gmap = self.maps.get(version)
-            job = msg.get("job")
         else:  # a person with a selector: dt/lab/solve/astar?start=..;goal=..;threshold=..
             req = schemas.parse_plan_params(params, method).request
             gmap = self.maps.current()
+        spec.parse(req.params)  # the registry's ranges, as on the planner's key: before anything runs
+        schemas.focus_on_map(gmap, req.focus)
         stop = threading.Event()
         if job:
             self.running[job] = stop
@@ -78,7 +89,8 @@ class SolverService:
             self.running.pop(job, None)
         with self.count_lock:
             self.solved += 1
-        return msg_reply(schemas.plan_result_msg(result, gmap, self.svc.instance), params)
+        reply = msg_reply(schemas.plan_result_msg(result, gmap, self.svc.instance), params)
+        return signed_reply(self.svc.key, query, reply, signing.request_context(payload))
 
     def emit(self, job: str | None, method: str, msg: dict) -> None:
         """The search's progress on its planner job's progress key (nothing without a job)."""

@@ -69,14 +69,14 @@ class VlmService:
             "site": self.site, "model": args.model, "base_url": self.endpoint.base_url, "vision": args.vision,
             "response_format": self.endpoint.response_format, "timeout_s": args.timeout, "retries": args.retries,
             **self.stats.details()})
-        self.svc.serve(keys.vlm_chat(self.site), self.chat, workers=args.workers)
+        self.svc.serve(keys.vlm_chat(self.site), self.chat, workers=args.workers, max_payload=schemas.CHAT_MAX_BYTES)
         self.site_token = self.svc.session.liveliness().declare_token(keys.vlm_sites(self.site))
 
     def chat(self, query, params):
         try:
             if query.payload is None:
                 raise InputError("missing_payload", "a chat query carries a chat_request as its payload")
-            req = schemas.chat_request_from_msg(schemas.decode(query.payload.to_bytes(), str(query.encoding)))
+            req = schemas.chat_request_from_msg(schemas.from_sample(query, max_bytes=schemas.CHAT_MAX_BYTES))
             if not self.args.vision and schemas.chat_images(req):
                 raise InputError("no_vision", f"the {self.site} site's model {self.args.model} reads no images "
                                  "(--no-vision): send the request in text mode")

@@ -16,7 +16,8 @@ fallback, a cap on what is read, and errors that name what went wrong.
 - Errors (common/errors.py): Timeout("vlm_timeout"); Unavailable("vlm_unreachable" | "vlm_dropped" |
   "vlm_busy" | "vlm_unavailable"); InternalError("vlm_auth" | "vlm_not_found" | "vlm_server_error" |
   "bad_answer"); InputError("vlm_rejected") for a request the server refuses (e.g. context too long).
-  The API key never appears in one: it is scrubbed from every message.
+  The API key never appears in one: it is scrubbed from every message, and from every body the
+  server sends before it is read (an answer that echoes it carries `***` instead).
 """
 
 from __future__ import annotations
@@ -103,6 +104,7 @@ class Endpoint:
             error, retry_after = None, None
             try:
                 status, body, headers = self._post(self._payload(req, fmt), deadline, attempts)
+                body = self._scrub_bytes(body)  # a server that echoes the key puts it in no answer or error
                 if status == 200:
                     if fmt != self.response_format:  # the server took this format: keep it, whatever the model said
                         log.info("%s VLM takes response_format %s (not %s): keeping it", self.site, fmt,
@@ -198,6 +200,9 @@ class Endpoint:
 
     def _scrub(self, text: str) -> str:
         return text.replace(self._key, "***") if self._key else text
+
+    def _scrub_bytes(self, body: bytes) -> bytes:
+        return body.replace(self._key.encode(), b"***") if self._key else body
 
     def _scrubbed(self, e: ScottError) -> ScottError:
         return type(e)(e.code, self._scrub(e.message))

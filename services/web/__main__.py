@@ -28,7 +28,7 @@ from client.zenoh_client import Client
 from common import keys, schemas
 from common.errors import InputError, ScottError
 from common.render import LEVEL_RGB, PATH_BGR
-from services._runtime import MapFollower, Service, base_parser
+from services._runtime import MapFollower, Service, base_parser, guard
 from services.web.server import Actions, WebServer, handler_class, method_catalogue
 from services.web.state import Hub, TwinState
 
@@ -69,12 +69,14 @@ class WebService:
         threading.Thread(target=self.worker, name="web-gets", daemon=True).start()
         session, scene = self.svc.session, args.scene
         self.subs = [
-            session.declare_subscriber(f"{keys.jobs(scene)}/*/*", self.on_job),
-            session.declare_subscriber(f"{keys.drives(scene)}/*/*", self.on_drive),
-            session.declare_subscriber(keys.robot_poses(scene), self.on_pose),
-            session.declare_subscriber(keys.VLM_CONFIG, self.on_vlm_config),
-            session.liveliness().declare_subscriber(keys.HEALTH_ALL, self.on_health, history=True),
-            session.liveliness().declare_subscriber(keys.vlm_sites(), self.on_vlm_site, history=True),
+            session.declare_subscriber(f"{keys.jobs(scene)}/*/*", guard(self.on_job, "a job part")),
+            session.declare_subscriber(f"{keys.drives(scene)}/*/*", guard(self.on_drive, "a drive part")),
+            session.declare_subscriber(keys.robot_poses(scene), guard(self.on_pose, "a robot pose")),
+            session.declare_subscriber(keys.VLM_CONFIG, guard(self.on_vlm_config, "a VLM config")),
+            session.liveliness().declare_subscriber(keys.HEALTH_ALL, guard(self.on_health, "a health token"),
+                                                    history=True),
+            session.liveliness().declare_subscriber(keys.vlm_sites(), guard(self.on_vlm_site, "a VLM site token"),
+                                                    history=True),
         ]
         self.maps = MapFollower(self.svc, on_change=lambda gmap: self.hub.update("on_map", _view(gmap)))
         self.tasks.put(self.fetch_vlm_config)

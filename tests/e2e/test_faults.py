@@ -1,4 +1,5 @@
-"""End to end under faults: killed services, a killed planner, a router restart."""
+"""End to end under faults: killed services, a killed planner, a router restart (the whole fault table:
+test_fault_suite.py)."""
 
 import os
 import signal
@@ -53,18 +54,21 @@ def test_queries_to_a_killed_planner_fail_fast_and_work_again_after_its_restart(
     plan_ok(client)
 
 
-def test_no_live_solver_fails_a_plan_at_once_with_a_clear_error(system, client):
+def test_with_no_live_solver_an_accepted_plan_waits_for_one_and_completes(system, client):
+    """Issue 11: an accepted job waits (bounded, the planner's --solver-wait) for a solver to come back
+    instead of failing `no_solver` at once."""
     pids = [system.pid(i) for i in ("solver-1", "solver-2")]
     with system.lock:  # hold the supervisor so that neither solver comes back during the check
         for pid in pids:
             os.kill(pid, signal.SIGKILL)
         wait_for(lambda: not {"solver-1", "solver-2"} & alive(client), 5, "both solvers leave")
         time.sleep(0.2)  # the planner's liveliness subscriber sees them go
-        with pytest.raises(Unavailable) as e:
-            client.submit("lab", CASE.start, CASE.goal, CASE.threshold, "astar", wait=True)
-        assert e.value.code == "no_solver"
+        handle = client.submit("lab", CASE.start, CASE.goal, CASE.threshold, "astar")
+        time.sleep(1.0)
+        assert client.get_one(keys.job("lab", handle["job"]))["state"] in ("queued", "running")
+    msg = client.follow(handle)  # the supervisor restarts the solvers now
+    assert msg["state"] == "done" and msg["result"]["solver"] in ("solver-1", "solver-2")
     system.wait_healthy(30)
-    wait_for(lambda: _ok(client), 10, "plans work again")
 
 
 def _ok(client) -> bool:

@@ -1,0 +1,33 @@
+"""Every message scott-dt sends over Zenoh, and the selector parameters it accepts.
+
+Messages are maps with a schema version `"v"` and a `"kind"`.  On the wire they
+are msgpack (`application/msgpack`) by default, or JSON (`application/json`)
+when the query says `encoding=json` — readable through curl and the REST plugin.
+numpy arrays travel as `{"dtype", "shape", "data"}`: `data` is the raw
+little-endian bytes in msgpack and a flat list (NaN as null) in JSON.
+Errors are `{"v", "kind": "error", "error": <code>, "class": <kind>, "message": <text>}`, the
+class one of common/errors.py's kinds (input, unavailable, timeout, internal, cancelled).
+Nothing received is trusted: decoding is bounded (size, nesting, numeric arrays; `wire`) and
+every reader checks what it reads (`messages`, `params`, `vlm`).
+Pure: no networking here; services and clients both build on it (docs/KEYS.md).
+
+    wire      encodings, bounded decode, arrays, error messages
+    messages  gain maps, plan requests/results, jobs, robots, health, scenes
+    params    selector parameters (plan, heatmap), points and focus discs against a map
+    vlm       the VLM site choice and chat completions
+"""
+
+from common.schemas.messages import (MAX_FOCUS_AREAS, MAX_MOVES, MAX_NAME, focus_from_msg,  # noqa: F401
+                                     gainmap_from_msg, gainmap_msg, health, job_handle, job_result, navigate,
+                                     plan_request_from_msg, plan_request_msg, plan_result_msg, point, pose, progress,
+                                     scene_msg, scene_update, scene_update_moves)
+from common.schemas.params import (HEATMAP_WIDTH, MAX_HEATMAP_JOBS, REST_PARAMS, WAIT_DEFAULT_S,  # noqa: F401
+                                   WAIT_MAX_S, HeatmapQuery, PlanQuery, focus_on_map, on_map, parse_focus_param,
+                                   parse_heatmap_params, parse_plan_params, parse_point, parse_wait, reply_encoding)
+from common.schemas.vlm import (CHAT_MAX_BYTES, CHAT_MAX_TIMEOUT_S, CHAT_MAX_TOKENS, CHAT_ROLES,  # noqa: F401
+                                MAX_VLM_SITES, chat_answer, chat_images, chat_request, chat_request_from_msg,
+                                vlm_config, vlm_config_from_msg)
+from common.schemas.wire import (FORMATS, JSON, MAX_ARRAY_ELEMENTS, MAX_DEPTH, MAX_MESSAGE_BYTES,  # noqa: F401
+                                 MAX_QUERY_BYTES, MSGPACK, PNG, V, array_from_msg, array_to_msg, check_size,
+                                 check_values, decode, encode, error, error_from, expect, from_reply, from_sample,
+                                 jsonable, shown)

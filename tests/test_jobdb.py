@@ -1,0 +1,178 @@
+"""The job store on its database, with a fake service: restarts lose no job, retries are idempotent,
+the queue is bounded (`busy`), old finished jobs are pruned, and lanes are fair across clients."""
+
+import threading
+import time
+
+import pytest
+
+from common.errors import Busy, InputError
+from services._jobdb import JobDB
+from services._jobs import PRUNE_BATCH, JobStore
+
+
+class FakeSession:
+    def __init__(self):
+        self.puts = []
+
+    def put(self, key, payload, encoding=None, attachment=None):
+        self.puts.append(key)
+
+
+class FakeService:
+    name = "planner"
+
+    def __init__(self):
+        self.session = FakeSession()
+
+    def serve(self, key, handler, workers=1):
+        self.handler = handler
+
+    def remaining(self, wait_s):
+        return wait_s
+
+
+def store(tmp_path, **kw) -> JobStore:
+    return JobStore(FakeService(), "dt/lab/jobs", db=JobDB(tmp_path / "jobs.sqlite"), **kw)
+
+
+def answer(value):
+    return lambda ctx: {"result": {"value": value}, "message": f"answered {value}"}
+
+
+def blocked(gate: threading.Event, started: threading.Event | None = None):
+    def work(ctx):
+        if started is not None:
+            started.set()
+        gate.wait(30)
+        return {"result": {"value": "late"}}
+    return work
+
+
+def wait_until(condition, timeout=10.0):
+    t0 = time.monotonic()
+    while not condition():
+        assert time.monotonic() - t0 < timeout
+        time.sleep(0.01)
+
+
+def test_a_restarted_store_answers_for_every_job_it_accepted(tmp_path):
+    first = store(tmp_path, workers=2)
+    done = [first.submit("astar", {"n": k}, answer(k)) for k in range(5)]
+    wait_until(lambda: all(j.done for j in done))
+    gate, started = threading.Event(), threading.Event()
+    running = first.submit("scott", {"n": "r"}, blocked(gate, started))
+    started.wait(5)
+    queued = [first.submit("scott", {"n": f"q{k}"}, blocked(gate)) for k in range(3)]  # the last waits for a worker
+    # the process is "killed" here: a new store opens the same database, the old one is never told
+    second = store(tmp_path, workers=2)
+    for job in done:
+        again = second.get(job.id)
+        assert again.state == "done" and again.parts["result"]["result"] == job.parts["result"]["result"]
+    for job in [running, *queued]:
+        result = second.get(job.id).parts["result"]
+        assert result["state"] == "failed" and result["error"]["error"] == "interrupted"
+        assert result["error"]["class"] == "unavailable"
+    assert "was running when the planner stopped" in second.get(running.id).parts["result"]["error"]["message"]
+    assert "was queued" in second.get(queued[-1].id).parts["result"]["error"]["message"]
+    gate.set()
+
+
+def test_unfinished_jobs_are_resumed_under_their_id_when_the_service_says_how(tmp_path):
+    gate = threading.Event()
+    first = store(tmp_path, workers=1)
+    jobs = [first.submit("astar", {"n": k}, blocked(gate)) for k in range(3)]
+    second = store(tmp_path, workers=1, resume=lambda job: answer(job.request["n"] * 10))
+    wait_until(lambda: all(second.get(j.id).done for j in jobs))
+    assert [second.get(j.id).parts["result"]["result"] for j in jobs] == [{"value": 0}, {"value": 10}, {"value": 20}]
+    third = store(tmp_path, workers=1)  # and the resumed results are on disk too
+    assert all(third.get(j.id).parts["result"]["state"] == "done" for j in jobs)
+    gate.set()
+
+
+def test_a_repeated_request_id_returns_the_same_job_also_after_a_restart(tmp_path):
+    first = store(tmp_path)
+    a = first.submit("astar", {}, answer(1), client="alice", request_id="alice-1")
+    assert first.submit("astar", {}, answer(2), client="alice", request_id="alice-1") is a
+    assert first.submit("astar", {}, answer(3), client="bob", request_id="alice-1") is not a  # another client's
+    wait_until(lambda: a.done)
+    second = store(tmp_path)
+    assert second.submit("astar", {}, answer(4), client="alice", request_id="alice-1").id == a.id
+    assert second.find("alice", "alice-1").parts["result"]["result"] == {"value": 1}
+    assert sum(1 for r in JobDB(tmp_path / "jobs.sqlite").load() if r.request_id == "alice-1") == 2
+
+
+def test_finished_jobs_beyond_keep_are_pruned_from_memory_and_disk_but_unfinished_ones_never(tmp_path):
+    gate = threading.Event()
+    s = store(tmp_path, keep=3, workers=2)
+    held = s.submit("astar", {}, blocked(gate))
+    finished = []
+    for k in range(PRUNE_BATCH + 8):
+        finished.append(s.submit("astar", {"n": k}, answer(k)))
+        wait_until(lambda: finished[-1].done)
+    assert set(s.jobs) == {held.id, *(j.id for j in finished[-3:])}
+    on_disk = {r.id for r in s.db.load()}
+    assert held.id in on_disk and len(on_disk) <= 1 + 3 + PRUNE_BATCH  # deleted in batches
+    assert len(on_disk) < 1 + len(finished)
+    with pytest.raises(InputError) as e:
+        s.get(finished[0].id)
+    assert e.value.code == "unknown_job"
+    again = store(tmp_path, keep=3, workers=2, resume=lambda job: blocked(gate))  # a restart prunes the rest
+    assert {r.id for r in again.db.load()} == set(again.jobs) == {held.id, *(j.id for j in finished[-3:])}
+    gate.set()
+    wait_until(lambda: held.done)
+    assert held.parts["result"]["state"] == "done"
+
+
+def test_beyond_capacity_a_submit_is_refused_busy_with_a_hint_and_nothing_queued_is_dropped(tmp_path):
+    gate = threading.Event()
+    s = store(tmp_path, max_active=4, workers=2)
+    accepted = [s.submit("astar", {"n": k}, blocked(gate)) for k in range(4)]
+    with pytest.raises(Busy) as e:
+        s.submit("astar", {"n": 4}, answer(4))
+    assert e.value.code == "busy" and e.value.kind == "unavailable" and e.value.retry_after_s > 0
+    assert "4 jobs queued or running" in e.value.message
+    assert len(JobDB(tmp_path / "jobs.sqlite").load()) == 4  # the refused one was never recorded
+    gate.set()
+    wait_until(lambda: all(j.done for j in accepted))
+    assert all(j.parts["result"]["state"] == "done" for j in accepted)
+    late = s.submit("astar", {"n": 5}, answer(5))  # room again
+    wait_until(lambda: late.done)
+
+
+def test_a_lane_serves_clients_round_robin_not_first_come_first_served(tmp_path):
+    order, gate, started = [], threading.Event(), threading.Event()
+    s = store(tmp_path, lanes={"main": 1, "vlm": 1})
+
+    def work(name):
+        def run(ctx):
+            order.append(name)
+            return {"result": {}}
+        return run
+
+    s.submit("scott", {}, blocked(gate, started), client="alice", lane="vlm")  # holds the lane's one worker
+    started.wait(5)
+    jobs = [s.submit("scott", {}, work(f"alice{k}"), client="alice", lane="vlm") for k in range(1, 6)]
+    jobs += [s.submit("scott", {}, work(f"bob{k}"), client="bob", lane="vlm") for k in range(1, 3)]
+    jobs += [s.submit("astar", {}, work("carol-astar"), client="carol")]  # its own lane: not held up
+    wait_until(lambda: jobs[-1].done)
+    assert order == ["carol-astar"]
+    gate.set()
+    wait_until(lambda: all(j.done for j in jobs))
+    print("service order:", order)
+    assert order[1:] == ["alice1", "bob1", "alice2", "bob2", "alice3", "alice4", "alice5"]
+
+
+def test_the_busy_hint_is_when_the_next_slot_frees_from_each_lanes_own_run_times(tmp_path):
+    """A 1 s job lane beside a 100 s SCoTT lane: the next slot frees in about 1 s, not a mix of both
+    (one average over every kind said 60 s after SCoTT jobs had run)."""
+    gate = threading.Event()
+    s = store(tmp_path, max_active=3, lanes={"main": 2, "vlm": 1})
+    s.run_s.update(main=1.0, vlm=100.0)
+    held = [s.submit("astar", {}, blocked(gate)), s.submit("astar", {}, blocked(gate)),
+            s.submit("scott", {}, blocked(gate), lane="vlm")]
+    with pytest.raises(Busy) as e:
+        s.submit("astar", {}, answer(0))
+    assert e.value.retry_after_s == pytest.approx(1 / (2 / 1.0 + 1 / 100.0), abs=0.05)
+    gate.set()
+    wait_until(lambda: all(j.done for j in held))

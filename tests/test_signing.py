@@ -1,0 +1,54 @@
+"""Service signatures (common/signing.py): what verifies, what does not, and where the key comes from."""
+
+import os
+import stat
+import threading
+
+import pytest
+
+from common import signing
+
+KEY = bytes(range(32))
+
+
+def test_a_signature_binds_key_expression_context_and_payload():
+    tag = signing.sign(KEY, "dt/lab/gainmap", b"payload", b"ctx")
+    assert signing.verify(KEY, "dt/lab/gainmap", b"payload", tag, b"ctx")
+    assert not signing.verify(KEY, "dt/lab2/gainmap", b"payload", tag, b"ctx")   # another key expression
+    assert not signing.verify(KEY, "dt/lab/gainmap", b"payload", tag, b"other")  # another request (replay)
+    assert not signing.verify(KEY, "dt/lab/gainmap", b"payload!", tag, b"ctx")   # another payload
+    assert not signing.verify(bytes(32), "dt/lab/gainmap", b"payload", tag, b"ctx")  # another key
+    assert not signing.verify(KEY, "dt/lab/gainmap", b"payload", tag[:-1], b"ctx")
+    assert not signing.verify(KEY, "dt/lab/gainmap", b"payload", b"s0" + tag[2:], b"ctx")  # another scheme
+
+
+def test_the_length_prefix_keeps_key_and_context_apart():
+    """'ab' + context 'c' and 'a' + context 'bc' must not share a MAC."""
+    assert signing.sign(KEY, "ab", b"p", b"c") != signing.sign(KEY, "a", b"p", b"bc")
+
+
+def test_request_context_is_the_digest_of_the_request():
+    assert signing.request_context(b"a") != signing.request_context(b"b")
+    assert signing.request_context(None) == signing.request_context(b"")
+
+
+def test_the_key_file_is_made_once_private_and_shared(tmp_path):
+    env = {"SCOTT_DT_SERVICE_KEY_FILE": str(tmp_path / "state" / "service.key")}
+    keys = []
+    threads = [threading.Thread(target=lambda: keys.append(signing.service_key(env))) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(keys)) == 1 and len(keys[0]) == signing.KEY_BYTES
+    assert stat.S_IMODE(os.stat(env["SCOTT_DT_SERVICE_KEY_FILE"]).st_mode) == 0o600
+    assert signing.service_key(env) == keys[0]
+
+
+@pytest.mark.parametrize("text", ["", "zz", "00" * 8])
+def test_an_unusable_key_is_an_error_not_replaced(tmp_path, text):
+    path = tmp_path / "service.key"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="at least 16 bytes"):
+        signing.service_key({"SCOTT_DT_SERVICE_KEY_FILE": str(path)})
+    assert path.read_text() == text
