@@ -4,7 +4,8 @@ inputs:  dt/<scene>/gainmap                       followed (subscription + get),
          get dt/<scene>/solve/<method>            shared key: any one live instance answers
          get dt/<scene>/solve/<method>/@<inst>    this instance (the planner spreads load over these)
              payload: a plan_request message, or selector parameters start, goal, gain, focus, ...
-         put dt/<scene>/jobs/<id>/cancel          a cancelled planner job: its running solve stops
+         put dt/<scene>/jobs/<id>/cancel          a cancelled planner job: its running solve stops, a queued
+                                                  one never starts (answered `cancelled`)
 outputs: reply plan_result, signed (the service key's HMAC over key, request and answer, in the attachment);
          liveliness dt/<scene>/solvers/<inst> (the planner's pool of instances)
          put dt/<scene>/jobs/<id>/progress        the search's progress, for a request that names its job
@@ -14,6 +15,7 @@ plan_request (or selector), parameters within the registry's ranges (common/meth
 as the planner's, time_limit <= 120 s included), focus discs on the map, a valid job id.
 """
 
+import collections
 import logging
 import os
 import sys
@@ -22,12 +24,13 @@ import threading
 import numpy as np
 
 from common import keys, methods, schemas, signing
-from common.errors import InputError
+from common.errors import Cancelled, InputError
 from common.planners import PlanRequest, plan
 from common.planners.warm import warm
 from services._runtime import MapFollower, Service, base_parser, guard, msg_reply, put_msg, signed_reply
 
 log = logging.getLogger("scott-dt")
+CANCELS_KEPT = 4096  # cancelled job ids remembered, so that their queued solves are skipped
 
 
 class SolverService:
@@ -40,6 +43,7 @@ class SolverService:
         self.warm(self.maps.wait(args.map_timeout))  # joins the pool ready: map in hand, kernels compiled
         scene, instance = args.scene, self.svc.instance
         self.running: dict[str, threading.Event] = {}  # planner job id -> its solve's stop flag
+        self.cancelled: collections.OrderedDict[str, None] = collections.OrderedDict()  # the last CANCELS_KEPT
         self.cancels = self.svc.session.declare_subscriber(keys.job(scene, "*", keys.CANCEL),
                                                      guard(self.on_cancel, "a cancel"))
         self.svc.serve([keys.solve(scene), keys.solve_instance(scene, instance)], self.solve, workers=args.workers)
@@ -56,7 +60,12 @@ class SolverService:
         warm("table")  # DP-WA*'s kernels for hard queries too: no user's first hard query waits for them
 
     def on_cancel(self, sample):
-        stop = self.running.get(str(sample.key_expr).split("/")[-2])
+        job = str(sample.key_expr).split("/")[-2]
+        with self.count_lock:
+            self.cancelled[job] = None
+            while len(self.cancelled) > CANCELS_KEPT:
+                self.cancelled.popitem(last=False)
+            stop = self.running.get(job)
         if stop is not None:
             stop.set()
 
@@ -81,7 +90,10 @@ class SolverService:
         schemas.focus_on_map(gmap, req.focus)
         stop = threading.Event()
         if job:
-            self.running[job] = stop
+            with self.count_lock:
+                if job in self.cancelled:  # cancelled while this query waited in the pool: no search at all
+                    raise Cancelled("cancelled", f"job {job} was cancelled before its solve started")
+                self.running[job] = stop
         try:
             result = plan(gmap, method, req, should_stop=stop.is_set,
                           emit=lambda part, m: self.emit(job, method, m))

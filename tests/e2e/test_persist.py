@@ -88,7 +88,13 @@ def test_a_retried_submit_returns_the_same_job_also_after_a_planner_restart(syst
     assert other["job"] != first["job"]
 
 
+def solved(client) -> int:
+    """Searches the solvers have run to the end, all instances together (their health details)."""
+    return sum(m["details"]["solved"] for m in client.get_all(keys.health("solver")))
+
+
 def test_beyond_max_queued_a_submit_is_refused_busy_and_no_accepted_job_is_lost(system, client):
+    searched = solved(client)
     accepted, busy = [], []
     for _ in range(MAX_QUEUED + 12):  # 10 s each on 2 solvers: none ends while these go in
         try:
@@ -103,7 +109,10 @@ def test_beyond_max_queued_a_submit_is_refused_busy_and_no_accepted_job_is_lost(
         client.cancel(h["keys"]["result"].rsplit("/", 1)[0])
     states = {client.follow(h, timeout=60)["state"] for h in accepted}
     assert states <= {"cancelled", "done"}
-    client.submit("lab", CASE.start, CASE.goal, CASE.threshold, "astar", wait=True)  # room again
+    after = client.follow(client.submit("lab", CASE.start, CASE.goal, CASE.threshold, "astar"), timeout=30)
+    assert after["state"] == "done"  # room again, and the solvers are free: the cancelled jobs' solves
+    # still queued on a solver were skipped, not searched for 10 s each (at most the two running ones were)
+    assert solved(client) - searched <= 2 + 1
 
 
 def test_a_restarted_robot_answers_for_its_drives_and_a_retried_navigate_is_the_same_drive(system, client):
