@@ -42,18 +42,18 @@ def _mutated(valid: dict, extra_values=st.nothing()):
     keys = sorted(valid)
     edit = st.tuples(st.sampled_from(["drop", "set", "add"]), st.sampled_from(keys), TEXTS,
                      VALUES | extra_values)
+    return st.lists(edit, max_size=4).map(lambda edits: edited(valid, edits))
 
-    def apply(edits):
-        msg = dict(valid)
-        for op, key, new_key, value in edits:
-            if op == "drop":
-                msg.pop(key, None)
-            elif op == "set":
-                msg[key] = value
-            else:
-                msg[new_key] = value
-        return msg
-    return st.lists(edit, max_size=4).map(apply)
+
+def edited(valid: dict, edits) -> dict:
+    """`valid` with each (op, key, new key, value) edit applied: drop a field, set it, or add one."""
+    out = dict(valid)
+    for op, key, new_key, value in edits:
+        if op == "drop":
+            out.pop(key, None)
+        else:
+            out[key if op == "set" else new_key] = value
+    return out
 
 
 def _input_error_or_value(fn, *args):
@@ -180,18 +180,7 @@ def _params(valid: dict):
     edit = st.tuples(st.sampled_from(["drop", "set", "add"]), st.sampled_from(sorted(valid)),
                      st.sampled_from(["lambda", "eps", "max_labels", "time_limit", "wait", "encoding", "_raw",
                                       "focus", "job", "width", "title", "bogus"]) | TEXTS, PARAM_TEXT)
-
-    def apply(edits):
-        params = dict(valid)
-        for op, key, new_key, value in edits:
-            if op == "drop":
-                params.pop(key, None)
-            elif op == "set":
-                params[key] = value
-            else:
-                params[new_key] = value
-        return params
-    return st.lists(edit, max_size=4).map(apply)
+    return st.lists(edit, max_size=4).map(lambda edits: edited(valid, edits))
 
 
 @FUZZ

@@ -28,6 +28,7 @@ from hypothesis import strategies as st
 from common import keys, schemas
 from common.errors import InputError
 from services._runtime import zenoh_config
+from tests.test_fuzz_messages import edited
 
 N = int(os.environ.get("SCOTT_DT_FUZZ_E2E_CASES", 1000))
 THREADS = 8
@@ -67,31 +68,13 @@ def _packed(value) -> bytes:
 
 def _mutated(valid: dict, extra=st.nothing()):
     edit = st.tuples(st.sampled_from(["drop", "set", "add"]), st.sampled_from(sorted(valid)), TEXTS, VALUES | extra)
-
-    def apply(edits):
-        msg = dict(valid)
-        for op, key, new, value in edits:
-            if op == "drop":
-                msg.pop(key, None)
-            else:
-                msg[key if op == "set" else new] = value
-        return msg
-    return st.lists(edit, min_size=1, max_size=3).map(apply)
+    return st.lists(edit, min_size=1, max_size=3).map(lambda edits: edited(valid, edits))
 
 
 def _params(valid: dict):
     edit = st.tuples(st.sampled_from(["drop", "set", "add"]), st.sampled_from(sorted(valid) or ["x"]), PARAM_NAMES,
                      PARAM_TEXT)
-
-    def apply(edits):
-        params = dict(valid)
-        for op, key, new, value in edits:
-            if op == "drop":
-                params.pop(key, None)
-            else:
-                params[key if op == "set" else new] = value
-        return params
-    return st.lists(edit, min_size=1, max_size=3).map(apply)
+    return st.lists(edit, min_size=1, max_size=3).map(lambda edits: edited(valid, edits))
 
 
 def _payloads(valid: dict, extra=st.nothing()):
