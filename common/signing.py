@@ -69,14 +69,25 @@ def service_key(env=os.environ) -> bytes:
         return _parse(env["SCOTT_DT_SERVICE_KEY"], "SCOTT_DT_SERVICE_KEY")
     path = Path(env.get("SCOTT_DT_SERVICE_KEY_FILE") or default_key_file())
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:  # O_EXCL: of two services starting at once, one writes and both read the same key
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-            with os.fdopen(fd, "w") as f:
-                f.write(secrets.token_hex(KEY_BYTES) + "\n")
-        except FileExistsError:
-            pass
+        _create(path, secrets.token_hex(KEY_BYTES) + "\n")
     return _parse(path.read_text(), str(path))
+
+
+def _create(path: Path, text: str) -> None:
+    """Write `text` to a new file at `path` (mode 0600) unless one is there: written whole to a private
+    temporary file, then linked into place — of services starting at once, one key wins and no
+    reader ever sees a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.link(tmp, path)
+    except FileExistsError:
+        pass
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def default_key_file() -> Path:

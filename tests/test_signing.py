@@ -40,9 +40,10 @@ def test_the_key_file_is_made_once_private_and_shared(tmp_path):
         t.start()
     for t in threads:
         t.join()
-    assert len(set(keys)) == 1 and len(keys[0]) == signing.KEY_BYTES
+    assert len(keys) == 8 and len(set(keys)) == 1 and len(keys[0]) == signing.KEY_BYTES  # none read half a file
     assert stat.S_IMODE(os.stat(env["SCOTT_DT_SERVICE_KEY_FILE"]).st_mode) == 0o600
     assert signing.service_key(env) == keys[0]
+    assert os.listdir(tmp_path / "state") == ["service.key"]  # no temporary file left
 
 
 @pytest.mark.parametrize("text", ["", "zz", "00" * 8])
