@@ -216,8 +216,9 @@ class JobStore:
             self.active -= 1
             pruned = self._pruned(job)
         self._save(job, pruned)
-        put_msg(self.svc.session, self.key(job, "result"), result)
+        # the last progress first: one session's puts arrive in order, so whoever has the result has had it
         put_msg(self.svc.session, self.key(job, "progress"), job.parts["progress"])
+        put_msg(self.svc.session, self.key(job, "result"), result)
         for w in waiters:
             self._answer(job, w, w.on_done)
 
