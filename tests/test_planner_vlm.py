@@ -11,7 +11,7 @@ import zenoh
 
 from common import keys, schemas
 from common.dtmap import default_gainmap
-from common.errors import InputError
+from common.errors import InputError, Unavailable
 from common.scott import plan_scott
 from common.scott.answers import Answer
 from deploy.launcher import free_port
@@ -86,4 +86,51 @@ def test_5000_fake_site_tokens_are_counted_not_listed_and_never_tried_before_a_l
     assert answer.site == "edge" and answer.content == {"ok": True}
     assert [(f["site"], f["error"]) for f in ask.report()["failovers"]] == [("cloud", "vlm_gone")]
     for token in fakes + edge:
+        token.undeclare()
+
+
+def _chat_site(session, site: str, answer_after_s: float, code: str = "vlm_unreachable"):
+    """A VLM site whose model server is down (every chat answered `code`) for its first `answer_after_s`."""
+    t0 = time.monotonic()
+
+    def chat(query):
+        if time.monotonic() - t0 < answer_after_s:
+            query.reply_err(schemas.encode(schemas.error(code, f"{site} VLM's server is down", "unavailable")),
+                            encoding=schemas.MSGPACK)
+            return
+        answer = schemas.chat_answer({"ok": True}, '{"ok": true}', tokens_in=1, tokens_out=1, latency_s=0.01,
+                                     model="m", site=site, response_format="json_schema", attempts=1,
+                                     finish_reason="stop")
+        query.reply(query.key_expr, schemas.encode(answer), encoding=schemas.MSGPACK)
+
+    return [session.declare_queryable(keys.vlm_chat(site), chat), session.liveliness().declare_token(keys.vlm_sites(site))]
+
+
+@pytest.mark.parametrize("code", ["vlm_unreachable", "vlm_dropped", "vlm_busy"])
+def test_a_site_whose_model_server_restarts_is_asked_again_within_the_jobs_wait(bus, tmp_path, code):
+    """The edge model server crashed and restarts (compose's restart policy): its VLM service answers
+    `code` for 3 s; a job with no other site waits for it (the compose test's model server kill) instead of
+    failing no_vlm, and a job whose wait is shorter than the outage fails naming the site."""
+    planner, others = bus
+    sites = VlmSites(types.SimpleNamespace(session=planner, serve=lambda *a, **k: None), tmp_path / "vlm.json", ["edge"])
+    edge = _chat_site(others, "edge", 3.0, code)
+    deadline = time.monotonic() + 10
+    while sites.candidates() != ["edge"]:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    t0 = time.monotonic()
+    answer = SiteAsk(planner, sites, 2.0, lambda: False)([{"role": "user", "content": "hi"}], {"type": "object"})
+    assert answer.site == "edge" and time.monotonic() - t0 >= 2.9
+    short = SiteAsk(planner, sites, 2.0, lambda: False, wait_s=1.0)
+    edge += _chat_site(others, "edge-2", 1e9, code)  # never back
+    short.sites = VlmSites(types.SimpleNamespace(session=planner, serve=lambda *a, **k: None), tmp_path / "v2.json",
+                           ["edge-2"])
+    deadline = time.monotonic() + 10
+    while short.sites.candidates() != ["edge-2"]:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    with pytest.raises(Unavailable, match=r"no VLM site could answer \(edge-2: edge-2 VLM's server is down") as e:
+        short([{"role": "user", "content": "hi"}], {"type": "object"})
+    assert e.value.code == "no_vlm" and {f["error"] for f in short.report()["failovers"]} == {code}
+    for token in edge:
         token.undeclare()

@@ -28,6 +28,8 @@ from services._runtime import get_replies, guard, live_name, msg_reply, refuse
 log = logging.getLogger("scott-dt")
 MAX_CONFIG_BYTES = 16 << 10  # a VLM config: a few site names
 SITE_WAIT_S = 30.0  # how long a job waits, in all, for a gone site to be back (a router or a site restarting)
+DOWN_RETRY_S = 2.0  # a site whose model server was down is asked again this long after
+DOWN = ("vlm_unreachable", "vlm_dropped", "vlm_busy", "vlm_unavailable")  # its server restarting: try again later
 
 
 class VlmSites:
@@ -101,8 +103,10 @@ class VlmSites:
 class SiteAsk:
     """The pipeline's `ask` for one job: the first candidate site that answers; a site that fails
     (unavailable, timeout) is skipped for the rest of the job, and every failover is recorded.  A site
-    that was gone (nothing answered its key) is tried again once it is live again: when no site is left
-    to ask, the job waits up to SITE_WAIT_S in all for one to come back (a router or a site restarting).
+    that was gone (nothing answered its key) is tried again once it is live again, and one whose model
+    server was down (unreachable, dropped, busy: restarting, as after a crash) again DOWN_RETRY_S later:
+    when no site is left to ask, the job waits up to SITE_WAIT_S in all for one to come back (a router,
+    a site or its model server restarting); the time spent asking a down site counts against it too.
     A site's refusal of the request itself (no_vision: it reads no images; bad_answer; ...) goes to the
     pipeline, which may re-plan the request for that site (text mode), and is recorded too."""
 
@@ -114,6 +118,7 @@ class SiteAsk:
         self.answered: list[str] = []
         self.skipped: set[str] = set()  # failed: not asked again in this job
         self.gone: set[str] = set()     # gone when asked: asked again once live again
+        self.down: dict[str, float] = {}  # its server down when asked (monotonic time): asked again DOWN_RETRY_S later
 
     def first_site(self) -> str:
         sites = self.sites.candidates()
@@ -137,7 +142,7 @@ class SiteAsk:
         while self.wait_s > 0:
             live = self.sites.candidates()
             self.gone -= set(live)  # back: its token came again
-            if any(s not in self.skipped and s not in self.gone for s in live):
+            if self._askable(live):
                 return True
             if self.should_stop():
                 raise Cancelled("cancelled", "cancelled on request")
@@ -145,10 +150,16 @@ class SiteAsk:
             self.wait_s -= 0.2
         return False
 
+    def _askable(self, live: list[str]) -> list[str]:
+        """The live sites this job may ask now: not failed, not gone, not down within DOWN_RETRY_S."""
+        now = time.monotonic()
+        return [s for s in live if s not in self.skipped and s not in self.gone
+                and now - self.down.get(s, -DOWN_RETRY_S) >= DOWN_RETRY_S]
+
     def _ask(self, messages, schema, **kw) -> Answer | None:
         """The first site that answers, or None when every one this job may ask failed."""
         max_tokens, temperature, seed = kw["max_tokens"], kw["temperature"], kw["seed"]
-        for site in [s for s in self.sites.candidates() if s not in self.skipped and s not in self.gone]:
+        for site in self._askable(self.sites.candidates()):
             request = schemas.chat_request(messages, schema, max_tokens=max_tokens, temperature=temperature, seed=seed,
                                            timeout_s=self.timeout_s)
             t0 = time.perf_counter()
@@ -167,7 +178,13 @@ class SiteAsk:
                     self.refused.append(entry)
                     raise
                 self.failed.append(entry)
-                (self.gone if e.code == "vlm_gone" else self.skipped).add(site)
+                if e.code == "vlm_gone":
+                    self.gone.add(site)
+                elif e.code in DOWN and self.wait_s > 0:
+                    self.down[site] = time.monotonic()
+                    self.wait_s -= entry["after_s"]  # asking a down site spends the job's wait too
+                else:
+                    self.skipped.add(site)
                 log.warning("VLM site %s failed (%s); failing over", site, e.message)
                 continue
             self.answered.append(site)

@@ -66,9 +66,13 @@ def test_a_killed_service_comes_back_and_no_accepted_job_is_lost(stack, service)
     method, fast = ("scott", "2") if service == "modelserver" else ("astar", "4")  # the model busy with SCoTT's calls
     handles = stack.client("python", "jobs.py", "submit", fast, "4", method).stdout
     os.kill(before["State"]["Pid"], signal.SIGKILL)  # a crash: `docker kill` is a manual stop, never restarted
+    killed = timed(f"  {service} killed -> restarted")
     wait_for(lambda: (s := stack.inspect(service))["RestartCount"] > before["RestartCount"]
              and s["State"]["Running"], 120, f"{service} restarted by its policy")
+    killed()
+    killed = timed(f"  {service} restarted -> healthy")
     wait_for(lambda: stack.inspect(service)["State"]["Health"]["Status"] == "healthy", 180, f"{service} healthy")
+    killed()
     ends = json.loads(stack.client("python", "jobs.py", "follow", stdin=handles).stdout)
     assert len(ends) == int(fast) + 4 and all(e["state"] == "done" for e in ends), ends
     done()
