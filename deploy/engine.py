@@ -37,9 +37,13 @@ VENV = "/opt/python"  # the stand-in base's python and pip, first on PATH as in 
 DOCKERD = ["dockerd", "--iptables=false", "--ip-masq=false", "--bridge=none", "--storage-driver=overlay2"]
 
 
+TIMINGS: list[str] = []  # every timing line of this process, for a summary (tests/compose)
+
+
 def log(step: str, t0: float) -> None:
-    """One timing line: `[compose] <step>: <s> s`."""
-    print(f"[compose] {step}: {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+    """One timing line: `[compose] <step>: <s> s` (on stderr, and kept in TIMINGS)."""
+    TIMINGS.append(f"[compose] {step}: {time.monotonic() - t0:.1f} s")
+    print(TIMINGS[-1], file=sys.stderr, flush=True)
 
 
 def docker(*args: str, timeout: float = 120, check: bool = True, **kw) -> subprocess.CompletedProcess:

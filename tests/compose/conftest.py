@@ -20,11 +20,10 @@ import yaml
 from deploy import engine
 from deploy.compose import COMPOSE_FILE, ROOT, compose
 
-# NOT YET GREEN: collected only with SCOTT_DT_COMPOSE_TEST=1 until it passes twice in a row; then drop this
-# guard so `make test` runs it.  Last runs (2 cores at load 15-22): up --wait green, then the SCoTT plan's first
-# call to the bundled model not answered within 120 s, nor within 300 s (SCOTT_VLM_TIMEOUT below); the
-# kill, cloud and secure checks have not run to the end yet.
-if not os.environ.get("SCOTT_DT_COMPOSE_TEST"):
+# Part of `make test` (it passed twice in a row on the shared 2-core machine, then from a cold engine cache).
+# SCOTT_DT_COMPOSE_TEST=0 leaves it out (say so when you do); a host that can neither reach an engine nor
+# install and start one (not root) skips it, naming why.
+if os.environ.get("SCOTT_DT_COMPOSE_TEST") == "0":
     collect_ignore_glob = ["test_*.py"]
 
 PROJECT = "scott-dt-test"  # never a user's `scott-dt` project
@@ -151,8 +150,18 @@ def leftovers() -> dict:
                               ("volumes", ("volume", "ls")))}
 
 
+def pytest_terminal_summary(terminalreporter):
+    """Each step's time, also when pytest captured the output (`make test`)."""
+    if engine.TIMINGS:
+        terminalreporter.write_sep("-", "docker compose: each step's time")
+        for line in engine.TIMINGS:
+            terminalreporter.write_line(line)
+
+
 @pytest.fixture(scope="session")
 def stack(tmp_path_factory):
+    if not engine.engine_up() and os.geteuid() != 0:
+        pytest.skip("no Docker engine answers, and installing and starting one needs root")
     tmp = tmp_path_factory.mktemp("compose")
     with engine.engine(tmp / "dockerd.log"):
         images = engine.images()
