@@ -150,10 +150,12 @@ class Param:
 
 
 def params_of(cls) -> tuple[Param, ...]:
-    """The parameters a parameter dataclass declares."""
+    """The parameters a parameter dataclass declares with `param()` (other fields are the struct's own)."""
     out = []
     for f in dataclasses.fields(cls):
         m = f.metadata
+        if "help" not in m:  # not declared with param(): the struct checks and reads it itself
+            continue
         kind = f.type if isinstance(f.type, type) else _TYPES[str(f.type)]
         out.append(Param(m.get("wire") or f.name, f.name, kind, f.default, m.get("help", ""), m.get("lo"),
                          m.get("hi"), bool(m.get("lo_open")), m.get("choices"), m.get("unit") or ""))

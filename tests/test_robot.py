@@ -11,6 +11,7 @@ import threading
 import numpy as np
 import pybullet as pb
 import pytest
+from scipy.interpolate import RegularGridInterpolator
 
 import common.render
 import common.robot
@@ -22,10 +23,12 @@ from common.planners import PlanRequest, plan
 from common.robot import GEOMETRY, RobotParams, World, drive, render_drive
 from common.robot import body, world
 from common.robot.body import load_body
-from common.robot.result import gains_at
+from common.robot.mission import MEASURE_BATCH
+from common.robot.result import MAX_MEASUREMENTS, gains_at, measurement_record
 from common.ros import convert
 from common.scenarios import PAPER_SCENARIOS
 from common.scenes import load_scene
+from common.twin.truth import FLOOR_DB, TruthParams
 
 GOAL_TOLERANCE = RobotParams().goal_tolerance  # 0.05 m: "reached" means the TRUE pose ended this close
 NOISELESS_RMS, NOISELESS_MAX = 0.01, 0.03     # tracking-error bounds without odometry noise [m]
@@ -198,7 +201,7 @@ def test_should_stop_is_polled_each_period(scene, gmap, planned):
 # -- messages --------------------------------------------------------------------------
 
 def test_pose_progress_and_result_messages(scene, gmap, planned):
-    got = {"pose": [], "progress": [], "result": [], "scan": []}
+    got = {"pose": [], "progress": [], "result": [], "scan": [], "gain": []}
     r = drive(scene, gmap, short_path(planned), RobotParams(lidar=True, lidar_beams=8),
               emit=lambda part, msg: got[part].append(msg))
     poses = got["pose"]
@@ -355,3 +358,96 @@ def test_the_figure_draws_the_executed_trajectory(gmap, planned, driven):
     u, v = (int(round(float(c))) for c in f.world_to_pixel(x, y))
     assert img[v - 1:v + 2, u - 1:u + 2].max(axis=2).min() < 60   # black (not the magenta plan) there
 
+
+
+# -- what the robot measures (the twin's loop) --------------------------------------------------
+
+LINE = [[-2.475, -1.0], [-1.375, -1.0]]  # 1.1 m from the door towards the bench, in open floor
+
+
+def test_the_robot_measures_the_truth_at_its_true_pose_at_10_hz_and_sees_the_access_point_go_off(scene, gmap):
+    batches = []
+    r = drive(scene, gmap, LINE, truth=TruthParams(events=[{"ap": 0, "kind": "off", "at_s": 2.0}]),
+              emit=lambda part, msg: batches.append(msg) if part == "gain" else None)
+    assert r.reached and r.sim_time_s > 3.5
+    assert {len(b["t"]) for b in batches[:-1]} == {MEASURE_BATCH} and 0 < len(batches[-1]["t"]) <= 5
+    assert {b["robot"] for b in batches} == {"robot"}
+    t, x, y, g = (np.concatenate([b[k] for b in batches]) for k in ("t", "x", "y", "gain_db"))
+    assert t == pytest.approx(np.arange(len(t)) / 10, abs=1e-6)        # 10 Hz of simulated time, from the start
+    assert t[-1] > r.sim_time_s - 0.1 - 1e-6                           # up to the end
+    rows = {row[0]: row[1:3] for row in r.trajectory}                  # the true pose, also at 10 Hz
+    assert np.array([rows[v] for v in t]) == pytest.approx(np.stack([x, y], axis=1), abs=1e-5)
+    before = t < 2.0
+    (x0, y0), step = gmap.origin, gmap.resolution
+    ny, nx = gmap.shape
+    grid = RegularGridInterpolator((y0 + np.arange(ny) * step, x0 + np.arange(nx) * step), gmap.gain_db)
+    prior = grid(np.stack([y[before], x[before]], axis=1))            # bilinear in the prior's dB
+    assert np.isfinite(prior).all() and g[before] == pytest.approx(prior, abs=1e-3)
+    assert np.all(g[~before] == FLOOR_DB) and g[before].min() > FLOOR_DB + 40   # the drop once it is off
+    kept = r.measurements
+    assert kept["count"] == len(t) and kept["stride"] == 1 and kept["hz"] == 10.0
+    assert (kept["t"], kept["x"], kept["y"], kept["gain_db"]) == (t.tolist(), x.tolist(), y.tolist(), g.tolist())
+    assert kept["mean_db"] == pytest.approx(g.mean(), abs=1e-3) and kept["truth"]["events"][0]["at_s"] == 2.0
+    json.dumps(r.to_dict())
+    msgs = [schemas.measurements_from_msg(schemas.measurements_msg(b["robot"], "d1", b["t"], b["x"], b["y"],
+                                                                   b["gain_db"])) for b in batches]
+    assert sum(len(m) for m in msgs) == len(t)                         # every batch is a valid message
+
+
+def test_by_default_the_robot_measures_the_map_it_drives_on_and_a_fraction_resolves_at_the_start(scene, gmap):
+    plain = drive(scene, gmap, LINE).measurements
+    assert plain["truth"] == TruthParams().to_dict() and plain["count"] > 35
+    (x0, y0), step = gmap.origin, gmap.resolution
+    grid = RegularGridInterpolator((y0 + np.arange(gmap.shape[0]) * step, x0 + np.arange(gmap.shape[1]) * step),
+                                   gmap.gain_db)
+    assert plain["gain_db"] == pytest.approx(grid(np.stack([plain["y"], plain["x"]], axis=1)), abs=1e-3)
+    params = RobotParams(max_speed=0.2)
+    r = drive(scene, gmap, LINE, params, truth=TruthParams(events=[{"ap": 0, "kind": "off", "at_fraction": 0.5}]))
+    at = r.measurements["truth"]["events"][0]["at_s"]
+    assert at == pytest.approx(0.5 * 1.1 / 0.2, abs=1e-4)             # half the planned length at top speed
+    off = [s for s, v in zip(r.measurements["t"], r.measurements["gain_db"]) if v == FLOOR_DB]
+    assert off[0] == pytest.approx(math.ceil(at * 10 - 1e-6) / 10, abs=1e-6)
+
+
+def test_a_drive_refuses_a_truth_its_scene_cannot_hold_before_anything_moves(scene, gmap):
+    with World(scene, gmap) as w:
+        w.add_robot("r", *LINE[0])
+        with pytest.raises(InputError, match="truth event 0: scene 'lab' has no access point 2"):
+            w.start("r", LINE, truth=TruthParams(events=[{"ap": 2, "kind": "off", "at_s": 1}]))
+        assert not w.active
+
+
+def test_the_world_keeps_the_truths_prior_when_its_map_moves_on(scene, gmap):
+    flat = GainMap(gmap.resolution, gmap.origin, np.where(gmap.free, 0.5, np.nan),
+                   gain_db=np.where(gmap.free, -50.0, np.nan))
+    r = drive(scene, flat, LINE)
+    assert set(r.measurements["gain_db"]) == {-50.0}                  # the world's own map by default
+    with World(scene, flat, prior=gmap) as w:
+        w.add_robot("r", *LINE[0])
+        m = w.start("r", LINE)
+        w.run()
+    assert len(set(m.result.measurements["gain_db"])) > 10 and max(m.result.measurements["gain_db"]) < -40
+
+
+def test_a_long_drive_keeps_a_bounded_record_of_its_measurements():
+    samples = [(k / 10, 0.0, 0.0, -50.0 - k % 7) for k in range(7001)]
+    rec = measurement_record(samples, {})
+    assert rec["count"] == 7001 and rec["stride"] == 3 and len(rec["t"]) == 2334 <= MAX_MEASUREMENTS
+    assert rec["t"][:2] == [0.0, 0.3] and rec["mean_db"] == pytest.approx(np.mean([s[3] for s in samples]), abs=1e-3)
+
+
+def test_the_service_holds_a_drives_batches_until_the_drive_has_its_id():
+    import queue
+
+    from services.robot.__main__ import GainStream
+
+    out = queue.SimpleQueue()
+    gains = GainStream(out, "dt/lab/robot/r1/gain")
+    batch = {"robot": "r1", "t": [0.0], "x": [1.0], "y": [2.0], "gain_db": [-50.0]}
+    gains.put(batch)
+    assert out.empty()
+    gains.named("d7")
+    gains.put({**batch, "t": [0.1]})
+    sent = [out.get_nowait(), out.get_nowait()]
+    assert [k for k, _ in sent] == ["dt/lab/robot/r1/gain"] * 2
+    assert [(m["drive"], m["t"]) for _, m in sent] == [("d7", [0.0]), ("d7", [0.1])]

@@ -9,9 +9,12 @@ into the localizer's fixes.  The World calls these under its lock; `cancel` may
 be called from any thread.
 
 Messages through `emit(part, msg)`: "pose" at pose_hz, "progress" every simulated
-second, "scan" at pose_hz when the lidar is on, "result" once, at the end, then a last
+second, "scan" at pose_hz when the lidar is on, "gain" (what the receiver measures: the
+drive's radio truth, common/twin/truth.py, sampled at the true pose at GAIN_HZ) in batches
+of MEASURE_BATCH samples and the rest at the end, "result" once, at the end, then a last
 "pose" once the World has stopped the robot (`rest`: the trajectory's last point, speed
-and yaw rate 0), whether the drive reached its goal, was cancelled or failed.
+and yaw rate 0), whether the drive reached its goal, was cancelled or failed.  A batch is
+{robot, t, x, y, gain_db}, equal-length lists (schemas.measurements_msg adds the drive).
 A contact with a body counts as a new collision when the robot had not touched
 that body for COLLISION_GAP simulated seconds (scraping along a wall is one).
 """
@@ -30,11 +33,14 @@ from common.robot.body import Geometry, Odometry
 from common.robot.control import PurePursuit
 from common.robot.params import RobotParams
 from common.robot.paths import Polyline
-from common.robot.result import (GAIN_HZ, DriveResult, clearance, gains_at, path_gain, tracking_errors)
+from common.robot.result import (GAIN_HZ, DriveResult, clearance, gains_at, measurement_record, path_gain,
+                                 tracking_errors)
+from common.twin.truth import RadioTruth
 
 Emit = Callable[[str, dict], None]
 COLLISION_GAP = 0.5   # s without touching a body before touching it again is a new collision
 PROGRESS_PERIOD = 1.0  # s between progress messages
+MEASURE_BATCH = 5      # measurements per "gain" message: 0.5 s of simulated time at GAIN_HZ
 
 
 def _ignore(part: str, msg: dict) -> None:
@@ -65,8 +71,10 @@ class Mission:
 
     def __init__(self, robot_id: str, planned: np.ndarray, tracked: np.ndarray, params: RobotParams,
                  geometry: Geometry, gmap: GainMap, scene, pose, wheel_angles, *, threshold=None,
-                 emit: Emit | None = None, should_stop: Callable[[], bool] | None = None):
+                 emit: Emit | None = None, should_stop: Callable[[], bool] | None = None,
+                 truth: RadioTruth | None = None):
         self.robot_id, self.params, self.gmap, self.scene = robot_id, params, gmap, scene
+        self.truth = truth                      # what the robot measures (None: it measures nothing)
         self.planned = planned                  # the path as given
         self.polyline = Polyline(tracked)      # what is driven: the robot's position first, if it was off the path
         self.threshold = threshold
@@ -83,6 +91,7 @@ class Mission:
         self._next_pose = self._next_gain = self._next_progress = 0.0
         self._next_fix = 1.0 / params.localization_hz if params.localization_hz else math.inf
         self._trajectory, self._estimated, self._gain_xy, self._gain_t = [], [], [], []
+        self._measured, self._sent = [], 0       # (t, x, y, gain_db) samples; how many went out
         self._collisions, self._touching = [], {}  # body name -> last time touched
         self._true = tuple(float(v) for v in pose)
         self._v = self._w = 0.0
@@ -149,6 +158,8 @@ class Mission:
             self._gain_t.append(t)
             self._gain_xy.append((x, y))
             self._next_gain += 1.0 / GAIN_HZ
+            if self.truth is not None:
+                self._measure(t, x, y)
         if t >= self._next_pose - 1e-9:
             self._next_pose += 1.0 / p.pose_hz
             self._trajectory.append([round(t, 4), round(x, 5), round(y, 5), round(yaw, 5)])
@@ -162,6 +173,20 @@ class Mission:
         if t >= self._next_progress - 1e-9:
             self._next_progress += PROGRESS_PERIOD
             self._progress(est)
+
+    def _measure(self, t: float, x: float, y: float) -> None:
+        """One measurement at the true position and time, rounded as recorded (sim time adds up 1 / control_hz:
+        the sample at 2 s must see an event at 2 s), sent when a batch is full."""
+        t, x, y = round(t, 4), round(x, 5), round(y, 5)
+        self._measured.append((t, x, y, round(self.truth.sample(x, y, t), 3)))
+        if len(self._measured) - self._sent >= MEASURE_BATCH:
+            self._emit_gain()
+
+    def _emit_gain(self) -> None:
+        batch, self._sent = self._measured[self._sent:], len(self._measured)
+        if batch:
+            t, x, y, g = (list(c) for c in zip(*batch))
+            self.emit("gain", {"robot": self.robot_id, "t": t, "x": x, "y": y, "gain_db": g})
 
     def _emit_pose(self, t: float, est) -> None:
         (x, y, yaw) = self._true
@@ -200,6 +225,7 @@ class Mission:
             self._trajectory.append([round(t, 4), round(x, 5), round(y, 5), round(yaw, 5)])
             self._estimated.append([round(t, 4)] + [round(v, 5) for v in est])
         self._progress(est, reached=reason == "")
+        self._emit_gain()
         traj = np.array(self._trajectory)[:, 1:3]
         gains = gains_at(self.gmap, self._gain_xy) if self._gain_xy else np.array([])
         rms, worst = tracking_errors(traj, self.polyline)
@@ -217,6 +243,8 @@ class Mission:
             trajectory=self._trajectory, estimated=self._estimated,
             gain_samples=[[round(a, 4), round(float(g), 2)] for a, g in zip(self._gain_t, gains)],
             experienced_gain=round(float(gains.mean()), 6) if len(gains) else None,
+            measurements=None if self.truth is None else measurement_record(self._measured,
+                                                                            self.truth.params.to_dict()),
             executed_path_gain=path_gain(self.gmap, traj),
             planned_gain=path_gain(self.gmap, self.planned),
             threshold=self.threshold, params=self.params.to_dict())

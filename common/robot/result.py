@@ -9,12 +9,15 @@
   waypoints the true trajectory passed through (nearest free waypoint of each
   sample, repeats in a row merged), directly comparable to planned_gain, the same
   average over the planned path's waypoints;
-- clearance: the smallest distance between the body's edge and any box or room wall.
+- clearance: the smallest distance between the body's edge and any box or room wall;
+- measurements: the path gain [dB] the robot's receiver read (the drive's radio truth,
+  common/twin/truth.py) at the true pose at GAIN_HZ, as `measurement_record` keeps them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -22,7 +25,8 @@ from scipy.spatial import cKDTree
 
 from common.gainmap import GAIN_STEP, GainMap
 
-GAIN_HZ = 10.0  # experienced-gain sampling rate [simulated Hz]
+GAIN_HZ = 10.0  # experienced-gain and measurement sampling rate [simulated Hz]
+MAX_MEASUREMENTS = 3000  # measurements a result keeps (300 s, the default time limit, at GAIN_HZ)
 
 
 @dataclasses.dataclass
@@ -51,6 +55,7 @@ class DriveResult:
     planned_gain: float | None    # planners' average over the planned waypoints
     threshold: float | None       # G, when the caller gave it
     params: dict
+    measurements: dict | None = None  # measurement_record: what the receiver read, the truth's params
 
     @property
     def collision_count(self) -> int:
@@ -60,6 +65,22 @@ class DriveResult:
         d = dataclasses.asdict(self)
         d["collision_count"] = self.collision_count
         return d
+
+
+def measurement_record(samples, truth: dict) -> dict:
+    """A drive's measurements as its result keeps them: their count and mean, every `stride`-th sample
+    (all while there are at most MAX_MEASUREMENTS) as columns t [s], x, y [m], gain_db, and the truth's
+    parameters (its events' times resolved).
+
+    >>> r = measurement_record([(0.0, 1.0, 2.0, -50.0), (0.1, 1.01, 2.0, -52.0)], {"noise_db": 0.0})
+    >>> r["count"], r["mean_db"], r["stride"], r["gain_db"]
+    (2, -51.0, 1, [-50.0, -52.0])
+    """
+    stride = max(1, math.ceil(len(samples) / MAX_MEASUREMENTS))
+    t, x, y, g = (list(c) for c in zip(*samples[::stride])) if samples else ([], [], [], [])
+    mean = round(float(np.mean([s[3] for s in samples])), 3) if samples else None
+    return {"count": len(samples), "mean_db": mean, "hz": GAIN_HZ, "stride": stride, "t": t, "x": x, "y": y,
+            "gain_db": g, "truth": truth}
 
 
 def tracking_errors(samples: np.ndarray, polyline) -> tuple[float, float]:

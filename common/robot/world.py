@@ -16,6 +16,10 @@ an idle world adopts the next mission's.  Real-time pacing holds while any runni
 mission asks for it.  A robot whose mission ends (reached, cancelled or failed) stops
 where it is and stands still until its next one; the mission's last pose message says
 so (`Mission.rest`).  Same scene, robots, paths and seeds: the same trajectories.
+
+The radio truth a robot measures (common/twin/truth.py) is the `prior` map's -- by default
+the map the world was built from -- changed as each drive's `truth` says; the map the
+robots plan and check paths on may move on (a calibrated map) while the prior stays.
 """
 
 from __future__ import annotations
@@ -33,8 +37,9 @@ from common.gainmap import GainMap
 from common.robot.body import GEOMETRY, MOTOR_TORQUE, lidar_scan, load_body
 from common.robot.mission import Mission
 from common.robot.params import RobotParams
-from common.robot.paths import as_points, check_path
+from common.robot.paths import Polyline, as_points, check_path
 from common.scenes import Scene
+from common.twin.truth import RadioTruth, TruthParams, check_grid
 
 # A map keeps every free waypoint, and every move the planners allow, r/2 + clearance from
 # any box; the body must fit into that with this much left for tracking error [m].
@@ -60,8 +65,10 @@ class World:
     >>> world.close()
     """
 
-    def __init__(self, scene: Scene, gmap: GainMap):
-        _check_map(scene, gmap)
+    def __init__(self, scene: Scene, gmap: GainMap, *, prior: GainMap | None = None):
+        check_grid(scene, gmap)
+        if prior is not None:
+            check_grid(scene, prior)
         room = scene.resolution / 2 + scene.clearance
         if GEOMETRY.body_radius + TRACKING_MARGIN > room + 1e-9:
             raise InputError("robot_too_big", f"the map keeps paths {room:.3f} m from boxes, but the robot needs "
@@ -69,6 +76,7 @@ class World:
                              f"+ {TRACKING_MARGIN:g} m tracking margin): compute the map with clearance >= "
                              f"{GEOMETRY.body_radius + TRACKING_MARGIN - scene.resolution / 2:.3f} m")
         self.scene, self.gmap = scene, gmap
+        self.prior = gmap if prior is None else prior  # the radio truth's map
         self.geometry = GEOMETRY
         self._lock = threading.RLock()
         self._client = pb.connect(pb.DIRECT)
@@ -160,16 +168,21 @@ class World:
 
     # -- missions ----------------------------------------------------------------
     def start(self, robot_id: str, path, params: RobotParams | None = None, *, threshold: float | None = None,
-              emit=None, should_stop=None, validate: bool = True) -> Mission:
+              emit=None, should_stop=None, validate: bool = True, truth: TruthParams | None = None) -> Mission:
         """Check the path, then send the robot along it from where it stands.
 
         The path is refused before anything moves: `empty_path`, `bad_path`, `off_map`,
         `path_in_obstacle`, `path_at_wall`.  A robot more than ON_PATH from the first point
         drives there first, and that leg is checked too.  `threshold` is G, reported back
-        with the gains.  `validate=False` drives the path unchecked: for experiments that
-        mean to hit something, never for requests.
+        with the gains.  `truth`: what the robot measures (default: the prior as it is, no
+        noise); its events' `at_fraction` resolve against the planned path's nominal drive
+        time, its length at max_speed.  `validate=False` drives the path unchecked: for
+        experiments that mean to hit something, never for requests.
         """
         params = params or RobotParams()
+        planned = as_points(path)
+        truth = truth or TruthParams()  # built before the lock: an event's model maps take time
+        radio = RadioTruth(self.scene, self.prior, truth.resolved(Polyline(planned).length / params.max_speed))
         if threshold is not None and not (isinstance(threshold, (int, float)) and not isinstance(threshold, bool)
                                           and 0.0 <= threshold <= 1.0):
             raise InputError("bad_threshold", f"gain threshold G must lie in [0, 1], got {threshold!r}")
@@ -181,7 +194,6 @@ class World:
             if self._missions and rates != self._rates:
                 raise InputError("rate_conflict", f"running missions use physics_hz {self._rates[0]:g} and control_hz "
                                  f"{self._rates[1]:g}; this one asks for {rates[0]:g} and {rates[1]:g}")
-            planned = as_points(path)
             x, y, yaw = self.pose(robot_id)
             tracked = planned if math.hypot(*(planned[0] - (x, y))) <= ON_PATH else np.vstack([[x, y], planned])
             if validate:
@@ -197,7 +209,7 @@ class World:
                 pb.setPhysicsEngineParameter(fixedTimeStep=1 / rates[0], physicsClientId=self._client)
             mission = Mission(robot_id, planned, tracked, params, self.geometry, self.gmap, self.scene, (x, y, yaw),
                               self._wheel_angles(body, wheels), threshold=threshold, emit=emit,
-                              should_stop=should_stop)
+                              should_stop=should_stop, truth=radio)
             self._missions[robot_id] = mission
             return mission
 
@@ -304,21 +316,12 @@ class World:
         return touching
 
 
-def _check_map(scene: Scene, gmap: GainMap) -> None:
-    (x0, y0), shape = scene.grid()
-    if not (gmap.shape == shape and abs(gmap.resolution - scene.resolution) < 1e-9
-            and abs(gmap.origin[0] - x0) < 1e-6 and abs(gmap.origin[1] - y0) < 1e-6):
-        raise InputError("map_mismatch", f"the gain map's grid ({gmap.shape[1]} x {gmap.shape[0]} at "
-                         f"{gmap.resolution:g} m from {gmap.origin}) is not scene '{scene.name}''s "
-                         f"({shape[1]} x {shape[0]} at {scene.resolution:g} m from ({x0:g}, {y0:g}))")
-
-
 def drive(scene: Scene, gmap: GainMap, path, params: RobotParams | None = None, *, threshold: float | None = None,
-          start_pose=None, emit=None, should_stop=None, validate: bool = True):
+          start_pose=None, emit=None, should_stop=None, validate: bool = True, truth: TruthParams | None = None):
     """Drive one robot along one path in a fresh world, to the end: a DriveResult.
 
     The robot starts at `start_pose` (x, y, yaw), by default on the path's first point
-    facing along its first segment.
+    facing along its first segment; it measures `truth` (World.start).
 
     >>> from common.dtmap import default_gainmap
     >>> from common.scenes import load_scene
@@ -333,6 +336,6 @@ def drive(scene: Scene, gmap: GainMap, path, params: RobotParams | None = None, 
     with World(scene, gmap) as world:
         world.add_robot("robot", *start_pose)
         mission = world.start("robot", points, params, threshold=threshold, emit=emit, should_stop=should_stop,
-                              validate=validate)
+                              validate=validate, truth=truth)
         world.run()
         return mission.result

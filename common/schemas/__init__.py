@@ -15,6 +15,7 @@ Pure: no networking here; services and clients both build on it (docs/KEYS.md).
     messages  gain maps, plan requests/results, jobs, robots, health, scenes
     params    selector parameters (plan, heatmap), points and focus discs against a map
     vlm       the VLM site choice and chat completions
+    twin      what a robot measures (the twin's loop)
 """
 
 from common.schemas.messages import *  # noqa: F401,F403  (its __all__: a new message is one place)
@@ -22,6 +23,7 @@ from common.schemas.params import (HEATMAP_WIDTH, MAX_HEATMAP_JOBS, PAGE_DEFAULT
                                    WAIT_DEFAULT_S, WAIT_MAX_S, HeatmapQuery, PlanQuery, focus_on_map, on_map,
                                    parse_focus_param, parse_heatmap_params, parse_page_params, parse_plan_params,
                                    parse_point, parse_wait, reply_encoding)
+from common.schemas.twin import MAX_BATCH, Measurements, measurements_from_msg, measurements_msg  # noqa: F401
 from common.schemas.vlm import (CHAT_MAX_BYTES, CHAT_MAX_TIMEOUT_S, CHAT_MAX_TOKENS, CHAT_ROLES,  # noqa: F401
                                 MAX_VLM_SITES, chat_answer, chat_images, chat_request, chat_request_from_msg,
                                 vlm_config, vlm_config_from_msg)

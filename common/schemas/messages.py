@@ -178,11 +178,12 @@ def job_result(job_id: str, state: str, *, result: dict | None = None, error: di
 
 
 def navigate(path: list | None = None, *, job: str | None = None, threshold: float | None = None,
-             params: dict | None = None, reset: bool = False) -> dict:
+             params: dict | None = None, reset: bool = False, truth: dict | None = None) -> dict:
     """Drive a path ([[x, y], ...] m) or a planner job's path (`job`); `reset` places the robot at the
-    path's start first (otherwise it drives there from where it stands); `params`: RobotParams fields."""
+    path's start first (otherwise it drives there from where it stands); `params`: RobotParams fields;
+    `truth`: TruthParams fields, what the robot measures (common/twin/truth.py; none: the map as it is)."""
     return {"v": V, "kind": "navigate", "path": path, "job": job, "threshold": threshold,
-            "params": dict(params or {}), "reset": bool(reset)}
+            "params": dict(params or {}), "reset": bool(reset), "truth": dict(truth or {})}
 
 
 def pose(sample: dict) -> dict:

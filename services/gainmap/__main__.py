@@ -1,58 +1,123 @@
-"""gainmap: serves the DT's gain map and publishes a new version when the scene changes.
+"""gainmap: serves the DT's gain map, the prior calibrated by the robots' measurements.
 
-inputs:  put dt/<scene>/config        scene_update: move access points -> recompute the map
-outputs: get dt/<scene>/gainmap       the current map (gainmap message, with its `source`), signed
+inputs:  put dt/<scene>/config        scene_update: move access points -> a new prior map, measurements dropped
+                                      calibration_reset: forget the measurements -> the prior again
+         put dt/<scene>/robot/*/gain  a robot's measurements (common/schemas/twin.py) -> a calibrated map
+outputs: get dt/<scene>/gainmap       the current map (gainmap message, with its `source`), signed;
+                                      `?uncertainty`: its posterior std in dB (gainmap_uncertainty), signed;
+                                      `?prior`: the prior map (gainmap), signed
          put dt/<scene>/gainmap       every new version, for the planner, solvers and heatmap, signed
                                       (the service key's HMAC in the attachment: followers adopt no other map)
          get dt/<scene>/config        the current scene (scene message)
-The first map is the shipped one (common.dtmap.default_gainmap).  A changed scene is remade
-the way the current map was made — its `source`: backend and sample count — unless
+The prior is the shipped map (common.dtmap.default_gainmap).  A changed scene is remade
+the way the prior was made — its `source`: backend and sample count — unless
 --backend / --samples (env SCOTT_DT_BACKEND, SCOTT_DT_SAMPLES) say otherwise, and cached on
 disk by content hash.  An update that changes nothing keeps the map and its version.
-Health details: map_version, scene_hash, map_source, and the recipe updates use.
+
+Measurements (common/twin/calibrate.py): the newest MAX_SAMPLES samples are kept (older ones go first:
+the newest describe the world as it is now); 5,000 samples bound a calibration to at most 5,000 cells
+(one drive's ~120 cells take 30 ms, all 3,845 free cells of the lab 4 s on two shared cores).  A batch
+asks for a recalibration; batches that arrive within CALIBRATE_EVERY_S of the last one are merged into
+the next, so a robot publishing at any rate makes at most one new map version per CALIBRATE_EVERY_S:
+the services following the map keep its last 4 versions (services/_runtime.py MapFollower), so a job
+pinned to a version still finds it 8 s later.  A new prior (a scene update) drops the measurements:
+they measured the old world.  A bad batch is dropped and counted (health `refused`), logged at the
+1st, 2nd, 4th, 8th, ... of them.
+Health details: map_version, prior_version, measurements, scene_hash, map_source, and the recipe updates use.
 """
 
 import concurrent.futures
 import logging
 import os
 import sys
+import threading
+import time
+
+import numpy as np
 
 from common import keys, schemas
 from common.dtmap import default_gainmap, recipe, updated_gainmap
 from common.errors import InputError
 from common.propagation import BACKENDS, sionna_rt
 from common.scenes import load_scene
-from services._runtime import Service, base_parser, guard, msg_reply, put_msg, refuse, signed_reply
+from common.twin.calibrate import calibrate, uncalibrated, uncertainty_msg
+from services._runtime import REFUSED, Service, base_parser, guard, msg_reply, put_msg, refuse, signed_reply
 
 log = logging.getLogger("scott-dt")
 MAX_UPDATE_BYTES = 64 << 10  # a scene update: a few access-point moves
+MAX_GAIN_BYTES = 128 << 10   # a batch of measurements: MAX_BATCH samples of 4 numbers, in JSON too
+MAX_SAMPLES = 5000           # measurements kept (the newest)
+CALIBRATE_EVERY_S = 2.0      # at most one recalibration (one new map version) per this many seconds
+RESET = "calibration_reset"
+WHAT = "a measurement batch"
 
 
 class SceneMap:
-    """The scene, its map, and how a scene update remakes the map (no networking).
+    """The scene, its prior map, the measurements kept and the map they calibrate (no networking).
 
     >>> state = SceneMap("lab")
     >>> state.backend, state.samples, state.update([(0, -2.9, 4.9, None)])  # the AP put back where it is
     ('sionna', 100000000, False)
+    >>> state.add([-2.5, -2.4], [-1.0, -1.0], [-70.0, -70.0]), state.recalibrate(), state.gmap.source["calibrated_from"]
+    (2, True, 2)
+    >>> state.reset(), state.gmap is state.prior
+    (True, True)
     """
 
-    def __init__(self, scene: str, backend: str | None = None, samples: int | None = None):
+    def __init__(self, scene: str, backend: str | None = None, samples: int | None = None,
+                 max_samples: int = MAX_SAMPLES):
         self.scene = load_scene(scene)
-        self.gmap = default_gainmap(scene)
-        self.backend, self.samples = recipe(self.gmap, backend, samples)
+        self.prior = default_gainmap(scene)
+        self.backend, self.samples = recipe(self.prior, backend, samples)
+        self.cal = uncalibrated(self.prior)
+        self.max_samples = max_samples
+        self.measured = np.empty((0, 3))  # x, y, gain_db
+        self.lock = threading.Lock()      # measurements arrive on Zenoh's threads, the rest on the worker's
+
+    @property
+    def gmap(self):
+        return self.cal.gmap
 
     def update(self, moves) -> bool:
-        """Apply access-point moves [(index, x, y, z)]; True when the map changed."""
+        """Apply access-point moves [(index, x, y, z)]: a new prior, the measurements dropped; True when the
+        map changed."""
         scene = self.scene
         for index, x, y, z in moves:
             scene = scene.move_access_point(index, x, y, z)
-        gmap = updated_gainmap(self.gmap, self.scene, scene, backend=self.backend, samples=self.samples)
-        changed = gmap is not self.gmap
-        self.scene, self.gmap = scene, gmap
+        prior = updated_gainmap(self.prior, self.scene, scene, backend=self.backend, samples=self.samples)
+        self.scene = scene
+        if prior is self.prior:
+            return False
+        self.prior = prior
+        self.reset()
+        return True
+
+    def add(self, x, y, gain_db) -> int:
+        """Keep a batch of measurements (the newest max_samples in all); the number kept."""
+        with self.lock:
+            self.measured = np.vstack([self.measured, np.column_stack([x, y, gain_db])])[-self.max_samples:]
+            return len(self.measured)
+
+    def recalibrate(self) -> bool:
+        """The prior calibrated by the measurements kept; True when the map changed."""
+        with self.lock:
+            x, y, gain_db = self.measured.T
+        return self._adopt(calibrate(self.prior, x, y, gain_db))
+
+    def reset(self) -> bool:
+        """Forget the measurements: the prior again; True when the map changed."""
+        with self.lock:
+            self.measured = np.empty((0, 3))
+        return self._adopt(uncalibrated(self.prior))
+
+    def _adopt(self, cal) -> bool:
+        changed = cal.gmap.version != self.gmap.version
+        self.cal = cal
         return changed
 
     def details(self) -> dict:
-        return {"map_version": self.gmap.version, "scene_hash": self.scene.content_hash(),
+        return {"map_version": self.gmap.version, "prior_version": self.prior.version,
+                "measurements": len(self.measured), "scene_hash": self.scene.content_hash(),
                 "map_source": self.gmap.source, "update_backend": self.backend, "update_samples": self.samples}
 
 
@@ -63,9 +128,12 @@ class GainmapService:
         self.map_key, self.config_key = keys.gainmap(args.scene), keys.scene_config(args.scene)
         # one recomputation at a time, in order: the last put wins
         self.worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="recompute")
+        self.pending, self.last_calibration, self.bad_batches = False, -CALIBRATE_EVERY_S, 0
+        self.lock = threading.Lock()
         self.svc.serve(self.map_key, self.current_map)
         self.svc.serve(self.config_key, self.scene_info, max_payload=MAX_UPDATE_BYTES)
         self.sub = self.svc.session.declare_subscriber(self.config_key, guard(self.on_config, "a scene update"))
+        self.gains = self.svc.session.declare_subscriber(keys.robot_gains(args.scene), guard(self.on_gain, WHAT))
         st = self.state
         log.info("map %s made by %s; scene updates recompute with %s%s", st.gmap.version, st.gmap.source,
                  st.backend, f" ({st.samples:,} rays per access point)" if st.samples else "")
@@ -74,8 +142,12 @@ class GainmapService:
         self.publish()
 
     def current_map(self, query, params):
-        """The current map, signed: a follower adopts it as it adopts a publication."""
-        return signed_reply(self.svc.key, query, msg_reply(schemas.gainmap_msg(self.state.gmap), params, self.map_key))
+        """The current map, signed: a follower adopts it as it adopts a publication; `?uncertainty`: its std,
+        `?prior`: the map before calibration (the robot simulator's truth starts from it)."""
+        st = self.state
+        msg = (uncertainty_msg(st.cal) if "uncertainty" in params else
+               schemas.gainmap_msg(st.prior if "prior" in params else st.gmap))
+        return signed_reply(self.svc.key, query, msg_reply(msg, params, self.map_key))
 
     def scene_info(self, query, params):
         st = self.state
@@ -84,26 +156,55 @@ class GainmapService:
 
     def on_config(self, sample):
         try:
-            moves = schemas.scene_update_moves(schemas.from_sample(sample, max_bytes=MAX_UPDATE_BYTES))
+            msg = schemas.from_sample(sample, max_bytes=MAX_UPDATE_BYTES)
+            if msg.get("kind") == RESET:
+                self.worker.submit(self.change, self.state.reset, "the measurements were reset")
+                return
+            moves = schemas.scene_update_moves(msg)
         except InputError as e:
             refuse("a scene update", e.message)
             return
-        self.worker.submit(self.apply, moves)
+        self.worker.submit(self.change, lambda: self.state.update(moves), "a scene update")
 
-    def apply(self, moves):
+    def on_gain(self, sample):
+        """A robot's batch: kept, and a recalibration asked for (at most one per CALIBRATE_EVERY_S)."""
         try:
-            changed = self.state.update(moves)
+            m = schemas.measurements_from_msg(schemas.from_sample(sample, max_bytes=MAX_GAIN_BYTES))
         except InputError as e:
-            log.warning("rejected a scene update: %s", e.message)
+            self.bad_batches += 1
+            REFUSED.note(WHAT, e.message if self.bad_batches & (self.bad_batches - 1) == 0 else None)
+            return
+        self.state.add(m.x, m.y, m.gain_db)
+        with self.lock:
+            if self.pending:
+                return  # the next recalibration takes this batch too
+            self.pending = True
+        self.worker.submit(self.recalibrate)
+
+    def recalibrate(self):
+        with self.lock:
+            wait = self.last_calibration + CALIBRATE_EVERY_S - time.monotonic()
+        time.sleep(max(0.0, wait))  # batches arriving meanwhile join this recalibration
+        with self.lock:
+            self.pending, self.last_calibration = False, time.monotonic()
+        self.change(self.state.recalibrate, "a recalibration")
+
+    def change(self, step, what: str):
+        """Run a step that may change the map (on the worker), and publish the map it made."""
+        try:
+            changed = step()
+        except InputError as e:
+            log.warning("rejected %s: %s", what, e.message)
             return
         except Exception:
-            log.exception("recomputing the gain map failed")
+            log.exception("%s failed", what)
             return
         gmap = self.state.gmap
         if not changed:
-            log.info("a scene update changed nothing: map version %s kept", gmap.version)
+            log.info("%s changed nothing: map version %s kept", what, gmap.version)
             return
-        log.info("scene %s -> map version %s (%s)", self.state.scene.content_hash(), gmap.version, gmap.source)
+        log.info("%s: scene %s -> map version %s (%s)", what, self.state.scene.content_hash(), gmap.version,
+                 gmap.source)
         self.publish()
 
     def publish(self):

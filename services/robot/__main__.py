@@ -1,6 +1,7 @@
 """robot: the robot simulator (pybullet): drives planned paths in the twin and measures what the robots experienced.
 
-inputs:  get dt/<scene>/robot/<id>/navigate     payload a navigate message (a path, or a planner job id), or
+inputs:  get dt/<scene>/robot/<id>/navigate     payload a navigate message (a path, or a planner job id, and
+                                                 optionally its `truth`: TruthParams, common/twin/truth.py), or
                                                  selector job=<plan job id>[;reset=true][;threshold=G][;<RobotParams field>=...]
          get dt/<scene>/robot/<id>/trajectory   the robot's last finished drive
          get dt/<scene>/drives/<id>[/<part>|/result?wait=S|/cancel]   the drive jobs (services/_jobs.py)
@@ -9,12 +10,18 @@ inputs:  get dt/<scene>/robot/<id>/navigate     payload a navigate message (a pa
 outputs: reply a drive job handle;  put dt/<scene>/robot/<id>/pose at >= 10 Hz of simulated time, and once
                                                  more when a drive ends (done, cancelled or failed):
                                                  where the robot stopped, speed and yaw rate 0
+         put dt/<scene>/robot/<id>/gain         what it measures while it drives: the drive's radio truth at its
+                                                 true pose at 10 Hz of simulated time, a measurements message
+                                                 (schemas.measurements_msg) every 0.5 s of it, the rest at the end
          put dt/<scene>/drives/<id>/{progress,result}
 One thread steps the physics while any drive runs; every robot of the scene shares one world.
 Drive jobs persist in `<state-dir>/robot-<scene>-jobs.sqlite` (services/_jobs.py): after a restart
 a finished drive still answers, an unfinished one is ended `interrupted` (the simulated world it
 drove in is gone).  A navigate may carry `request_id` (and `client`): a retried one returns the
-same drive job instead of starting another.
+same drive job instead of starting another.  The radio truth's prior is the gainmap service's map
+before calibration (`get dt/<scene>/gainmap?prior`, signed), fetched when the scene changes (else the
+map itself, when that service gives none): a calibrated map rebuilds the world the robots check paths
+on, never the truth they measure.
 """
 
 from __future__ import annotations
@@ -37,10 +44,12 @@ from common.robot.params import RobotParams
 from common.robot.paths import check_path
 from common.robot.world import World
 from common.scenes import Scene, load_scene
+from common.twin.truth import TruthParams
 from services._jobdb import JobDB
 from services._jobs import JobContext, JobStore
 from services._submit import request_identity
-from services._runtime import MapFollower, Service, base_parser, get_replies, msg_reply, put_msg
+from services._runtime import (MapFollower, Service, base_parser, get_replies, map_from_sample, msg_reply, put_msg,
+                               scene_cells)
 
 log = logging.getLogger("scott-dt")
 SELECTOR = {"job", "reset", "threshold", "encoding", "_raw", "request_id", "client"}
@@ -58,6 +67,7 @@ class RobotService:
         self.svc = Service("robot", args, details=self.details)
         self.world: World | None = None
         self.pending_map = None
+        self.prior: tuple[str, object] | None = None  # (scene hash, the radio truth's prior map)
         self.maps = MapFollower(self.svc, on_change=self.on_map)
         self.on_map(self.maps.wait(args.map_timeout))
         self.jobs = JobStore(self.svc, keys.drives(args.scene), parts=keys.DRIVE_PARTS, workers=max(2, len(self.ids)),
@@ -83,7 +93,9 @@ class RobotService:
 
     def _rebuild(self, gmap) -> None:
         scene = self.scene()
-        old, self.world = self.world, World(scene, gmap)
+        if self.prior is None or self.prior[0] != scene.content_hash():
+            self.prior = (scene.content_hash(), self.prior_map(gmap))
+        old, self.world = self.world, World(scene, gmap, prior=self.prior[1])
         if old is not None:
             old.close()
         self.pending_map = None
@@ -97,6 +109,17 @@ class RobotService:
             except (InputError, KeyError) as e:
                 log.warning("scene from the gainmap service unusable (%s); using the bundled one", e)
         return load_scene(self.args.scene)
+
+    def prior_map(self, gmap):
+        """The gainmap service's map before calibration (signed), else `gmap` (an older service, none up)."""
+        for reply in get_replies(self.svc.session, f"{keys.gainmap(self.args.scene)}?prior", timeout=3.0):
+            try:
+                if reply.ok is not None:
+                    return map_from_sample(reply.ok, self.svc.key, scene_cells(self.args.scene))
+            except InputError as e:
+                log.warning("prior map from the gainmap service unusable (%s)", e.message)
+        log.warning("no prior map from the gainmap service: the radio truth starts from map %s", gmap.version)
+        return gmap
 
     def physics(self) -> None:
         """The one stepping thread: runs while any drive does, sleeps otherwise."""
@@ -131,17 +154,18 @@ class RobotService:
             raise InputError("bad_message", f"expected a 'navigate' message, got '{msg.get('kind')}'")
         path, threshold, planner_job = self.resolve_path(msg)
         robot = RobotParams.from_dict(msg.get("params") or {})
+        truth = TruthParams.from_dict(msg.get("truth") or {})
         with self.lock:
             if robot_id in self.busy:
                 raise InputError("robot_busy", f"robot '{robot_id}' is driving: cancel its drive first")
             self.busy.add(robot_id)
         try:
-            mission, progress = self.start(robot_id, path, robot, threshold, bool(msg.get("reset")))
+            mission, progress, gains = self.start(robot_id, path, robot, truth, threshold, bool(msg.get("reset")))
         except BaseException:
             self.idle(robot_id)
             raise
         request = {"robot": robot_id, "path": path, "threshold": threshold, "plan_job": planner_job,
-                   "params": robot.to_dict(), "map_version": self.maps.version}
+                   "params": robot.to_dict(), "truth": truth.to_dict(), "map_version": self.maps.version}
         try:
             job = self.jobs.submit("navigate", request,
                                    lambda ctx: self.follow(ctx, robot_id, mission, progress, request),
@@ -150,6 +174,7 @@ class RobotService:
             mission.cancel()
             self.idle(robot_id)
             raise
+        gains.named(job.id)
         return msg_reply(self.jobs.handle(job), params)
 
     def selector(self, params: dict) -> dict:
@@ -176,7 +201,7 @@ class RobotService:
             raise InputError("no_path", f"planner job '{job}' has no path to drive (state {result.get('state')})")
         return plan["path"], plan.get("threshold") if threshold is None else threshold, job
 
-    def start(self, robot_id: str, path, robot: RobotParams, threshold, reset: bool):
+    def start(self, robot_id: str, path, robot: RobotParams, truth: TruthParams, threshold, reset: bool):
         world = self.world
         points = check_path(world.gmap, path, world.scene.bounds, world.geometry.body_radius)  # before anything moves
         if robot_id not in world.robots or reset:
@@ -185,12 +210,13 @@ class RobotService:
             world.add_robot(robot_id, float(points[0][0]), float(points[0][1]), _heading(points))
         pose_key = keys.robot(self.args.scene, robot_id, "pose")
         progress: dict = {}  # the latest progress message, read by the drive job
+        gains = GainStream(self.out, keys.robot(self.args.scene, robot_id, "gain"))
         emitted = {"pose": lambda m: self.out.put((pose_key, schemas.pose(m))),
-                   "progress": progress.update}
-        mission = world.start(robot_id, path, robot, threshold=threshold,
+                   "progress": progress.update, "gain": gains.put}
+        mission = world.start(robot_id, path, robot, threshold=threshold, truth=truth,
                               emit=lambda part, m: emitted.get(part, _drop)(m))
         self.wake.set()
-        return mission, progress
+        return mission, progress, gains
 
     def follow(self, ctx: JobContext, robot_id: str, mission, progress: dict, request: dict) -> dict:
         """The drive job: progress while the robot drives, then its result (a cancel stops the robot)."""
@@ -219,6 +245,35 @@ class RobotService:
             self.busy.discard(robot_id)
             if not self.busy and self.pending_map is not None:
                 self._rebuild(self.pending_map)
+
+
+class GainStream:
+    """A drive's "gain" batches as measurements messages on its robot's key, each naming the drive: held
+    until the drive job has its id (`named`), since the mission starts, and may measure, before it."""
+
+    def __init__(self, out: queue.SimpleQueue, key: str):
+        self.out, self.key = out, key
+        self.drive: str | None = None
+        self.held: list[dict] = []
+        self.lock = threading.Lock()
+
+    def put(self, batch: dict) -> None:
+        with self.lock:
+            if self.drive is None:
+                self.held.append(batch)
+            else:
+                self._send(batch)
+
+    def named(self, drive: str) -> None:
+        with self.lock:
+            self.drive = drive
+            for batch in self.held:
+                self._send(batch)
+            self.held.clear()
+
+    def _send(self, b: dict) -> None:
+        self.out.put((self.key, schemas.measurements_msg(b["robot"], self.drive, b["t"], b["x"], b["y"],
+                                                         b["gain_db"])))
 
 
 def _drop(msg) -> None:

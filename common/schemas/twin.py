@@ -1,0 +1,74 @@
+"""The twin's loop on the wire: the path gain a robot measures while it drives (`dt/<scene>/robot/<id>/gain`).
+
+A batch holds consecutive samples of one robot: sim time `t` (s since the drive started), the true
+position `x`, `y` (m) where it was measured, and the measured path gain `gain_db` (dB).  The robot
+simulator measures its own truth (common/twin/truth.py); the gain-map service fuses the batches
+into the map (common/twin/calibrate.py).  The planner never reads them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from common.errors import InputError
+from common.schemas.wire import V, expect, shown
+
+MAX_BATCH = 1000     # samples in one message (10 Hz of sim time: 100 s)
+MAX_ABS_DB = 400.0   # a path gain in dB is far inside ±400
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Measurements:
+    """Samples of one robot: t (s), x, y (m), gain_db (dB), equal-length float arrays."""
+    robot: str
+    drive: str | None
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    gain_db: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def measurements_msg(robot: str, drive: str | None, t, x, y, gain_db) -> dict:
+    """A measurements message.
+
+    >>> m = measurements_from_msg(measurements_msg("r1", "d1", [0.0, 0.1], [1, 1.01], [2, 2], [-60.5, -61.0]))
+    >>> m.robot, len(m), m.gain_db.tolist()
+    ('r1', 2, [-60.5, -61.0])
+    """
+    return {"v": V, "kind": "measurements", "robot": robot, "drive": drive,
+            **{k: [float(v) for v in vals] for k, vals in (("t", t), ("x", x), ("y", y), ("gain_db", gain_db))}}
+
+
+def measurements_from_msg(msg: dict) -> Measurements:
+    """The samples of a measurements message, checked: equal lengths of 1-MAX_BATCH finite numbers.
+
+    >>> measurements_from_msg({"v": 1, "kind": "measurements", "robot": "r1", "t": [0], "x": [0], "y": [0],
+    ...                        "gain_db": [float("nan")]})
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: measurements: gain_db must be finite numbers within ±400
+    """
+    expect(msg, "measurements")
+    robot, drive = msg.get("robot"), msg.get("drive")
+    if not isinstance(robot, str) or not 0 < len(robot) <= 64 or not (drive is None or
+                                                                      (isinstance(drive, str) and len(drive) <= 64)):
+        raise InputError("bad_message", f"measurements: robot (and drive) must be names, got {shown(robot)}")
+    columns = {}
+    for name in ("t", "x", "y", "gain_db"):
+        values = msg.get(name)
+        if not (isinstance(values, list) and 0 < len(values) <= MAX_BATCH):
+            raise InputError("bad_message", f"measurements: {name} must be a list of 1-{MAX_BATCH} numbers")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   and abs(v) <= MAX_ABS_DB * (1 if name == "gain_db" else 1e6) for v in values):
+            limit = f" within ±{MAX_ABS_DB:g}" if name == "gain_db" else ""
+            raise InputError("bad_message", f"measurements: {name} must be finite numbers{limit}")
+        columns[name] = np.asarray(values, float)
+    if len({len(c) for c in columns.values()}) != 1:
+        raise InputError("bad_message", "measurements: t, x, y and gain_db must have the same length")
+    return Measurements(robot, drive, **columns)
