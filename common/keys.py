@@ -10,7 +10,8 @@
     dt/<scene>/jobs                          get: the plan jobs, newest first, `limit=N;after=<id>` a page
     dt/<scene>/jobs/<id>[/<part>]            get: job status / progress / result / cancel; put: every part
     dt/<scene>/robot/<id>/<part>             robot simulator: get navigate (-> a drive job), put pose,
-                                             get trajectory (the last drive's), put gain (what it measures)
+                                             get trajectory (the last drive's), put gain (what it measures),
+                                             put path (the path it follows: at a drive's start and each replan)
     dt/<scene>/drives[/<id>[/<part>]]        the robot's drive jobs (listed, progress, result, cancel)
     dt/health/<service>/<instance>           liveliness token, and a queryable with version and uptime
     dt/<scene>/ask                           get: a natural-language request -> a plan job (its `request` part)
@@ -36,7 +37,7 @@ HEALTH_ALL = f"{ROOT}/health/**"
 LAUNCHER_STATUS = f"{ROOT}/launcher/status"  # get: every child of `scott-dt up`, its state, restarts and faults
 JOB_PARTS = ("progress", "request", "coarse", "focus", "path", "result")  # a plan job's parts
 CANCEL = "cancel"  # get <job>/cancel cancels a job; put <job>/cancel announces it
-ROBOT_PARTS = ("navigate", "pose", "trajectory", "gain")  # gain: the path gain the robot measures
+ROBOT_PARTS = ("navigate", "pose", "trajectory", "gain", "path")  # gain: what it measures; path: what it follows
 
 QUOTED = 40  # characters of an untrusted name quoted in an error message (common.text.shown)
 MAX_NAME = 64  # characters of any name in a key: every key stays far below Zenoh's 64 KiB limit
@@ -278,6 +279,15 @@ def robot_gains(scene: str) -> str:
     'dt/lab/robot/*/gain'
     """
     return robot(scene, "*", "gain")
+
+
+def robot_paths(scene: str) -> str:
+    """Every robot's followed paths of a scene (each drive's first, then each replan).
+
+    >>> robot_paths("lab")
+    'dt/lab/robot/*/path'
+    """
+    return robot(scene, "*", "path")
 
 
 def robot_poses(scene: str) -> str:

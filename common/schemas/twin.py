@@ -1,4 +1,5 @@
-"""The twin's loop on the wire: the path gain a robot measures while it drives (`dt/<scene>/robot/<id>/gain`).
+"""The twin's loop on the wire: the path gain a robot measures while it drives (`dt/<scene>/robot/<id>/gain`),
+and the path it follows, put when a drive starts and at every replan (`dt/<scene>/robot/<id>/path`).
 
 A batch holds consecutive samples of one robot: sim time `t` (s since the drive started), the true
 position `x`, `y` (m) where it was measured, and the measured path gain `gain_db` (dB).  The robot
@@ -72,3 +73,22 @@ def measurements_from_msg(msg: dict) -> Measurements:
     if len({len(c) for c in columns.values()}) != 1:
         raise InputError("bad_message", "measurements: t, x, y and gain_db must have the same length")
     return Measurements(robot, drive, **columns)
+
+
+REASONS = ("start", "map_changed", "shortfall")  # why a robot follows a (new) path
+
+
+def robot_path_msg(robot: str, drive: str | None, t: float, why: str, path, *, map_version: str | None = None,
+                   surplus: float = 0.0, replan: int = 0) -> dict:
+    """The path a robot follows from sim time `t` on: `why` one of REASONS, `replan` its number (0: the
+    drive's first path), `surplus` the trip's credit the new path was planned with (sum of g - G so far).
+
+    >>> m = robot_path_msg("r1", "d1", 12.5, "map_changed", [[0, 0], [0.11, 0]], map_version="ab", surplus=-0.4, replan=1)
+    >>> m["kind"], m["why"], m["replan"], m["path"]
+    ('robot_path', 'map_changed', 1, [[0.0, 0.0], [0.11, 0.0]])
+    """
+    if why not in REASONS:
+        raise InputError("bad_message", f"robot path: why must be one of {', '.join(REASONS)}, got {shown(why)}")
+    return {"v": V, "kind": "robot_path", "robot": robot, "drive": drive, "t": float(t), "why": why,
+            "replan": int(replan), "map_version": map_version, "surplus": float(surplus),
+            "path": [[float(x), float(y)] for x, y in path]}
