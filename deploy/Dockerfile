@@ -11,10 +11,10 @@ WORKDIR /app
 # deploy/wheels: wheels already built (deploy/engine.py keeps llama-cpp-python's wheel there), taken
 # instead of compiling.  Without one, llama-cpp-python (the edge model server) is built from source here:
 # the build tools come too, and GGML_NATIVE=OFF makes an image that runs on other CPUs than the builder's.
-# libgomp1: llama.cpp's OpenMP runtime.
+# libgomp1: llama.cpp's OpenMP runtime; curl: an operator's REST queries (the router's REST plugin, README).
 ENV CMAKE_ARGS="-DGGML_NATIVE=OFF"
 RUN --mount=type=bind,source=deploy/wheels,target=/wheels \
-    apt-get update && apt-get install -y --no-install-recommends libgomp1 \
+    apt-get update && apt-get install -y --no-install-recommends libgomp1 curl \
  && { ls /wheels/llama_cpp_python-*.whl >/dev/null 2>&1 || apt-get install -y --no-install-recommends build-essential cmake; } \
  && rm -rf /var/lib/apt/lists/*
 

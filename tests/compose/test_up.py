@@ -49,10 +49,15 @@ def test_status_and_plans_through_the_planner_key_from_a_client_container(stack)
 
 
 def test_rest_plan_query_with_curl(stack):
+    """README's curl line, through the router's REST plugin (zenohd's: only with the real eclipse/zenoh)."""
     if stack.images["router"] != engine.ZENOH:
         pytest.skip("the REST plugin is zenohd's: eclipse/zenoh cannot be had here (the project's router stands in)")
-    out = stack.client("python", "-c", "import httpx; print(httpx.get('http://127.0.0.1:8000/@/*/router').text)")
-    assert "router" in out.stdout
+    out = stack.client("curl", "-sf", "http://127.0.0.1:8000/dt/lab/plan?start=-2.5,-1;goal=2.5,4.5;gain=0.7;"
+                       "method=astar;wait=true;encoding=json")
+    replies = json.loads(out.stdout)  # the REST plugin: a list of {key, value, encoding, ...}
+    result = replies[0]["value"]
+    result = json.loads(result) if isinstance(result, str) else result
+    assert result["kind"] == "result" and result["result"]["length"] > 0, out.stdout[-2000:]
 
 
 @pytest.mark.parametrize("service", ["planner", "solver-1", "modelserver"])
