@@ -5,14 +5,17 @@
     scott-dt map import points.json [--scene lab | --resolution R] [--occupancy map.yaml] --out map.json
     scott-dt map import lab.yaml --out map.json          # an exported ROS map: both layers back
     scott-dt map export lab --format ros --out lab.yaml  # map_server YAML + PGM, and the gain layer
+    scott-dt map uncertainty --out std.png               # the running twin's calibrated map: its std per cell
+    scott-dt map reset                                   # the twin forgets its measurements: the prior again
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
-from client.cli import parse_point
+from client.cli import add_connect_flags, parse_point
 from common.errors import InputError
 from common.propagation import BACKENDS
 
@@ -67,6 +70,19 @@ def register(subparsers) -> None:
     e.add_argument("--out", required=True, metavar="FILE.yaml",
                    help="the obstacle layer's YAML; FILE.pgm, FILE_gain.yaml and FILE_gain.pgm are written beside it")
     e.set_defaults(func=cmd_export)
+
+    u = sub.add_parser("uncertainty", help="draw the running twin's calibrated map's posterior std as a PNG")
+    u.add_argument("--out", required=True, help="PNG to write")
+    u.add_argument("--width", type=int, default=800, help="image width in pixels")
+    u.add_argument("--scene", default=os.environ.get("SCOTT_DT_SCENE", "lab"))
+    add_connect_flags(u)
+    u.set_defaults(func=cmd_uncertainty)
+
+    z = sub.add_parser("reset", help="make the running twin forget its measurements (the map is the prior again)")
+    z.add_argument("--scene", default=os.environ.get("SCOTT_DT_SCENE", "lab"))
+    z.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the prior map (default 10)")
+    add_connect_flags(z)
+    z.set_defaults(func=cmd_reset)
 
 
 def _console():
@@ -177,6 +193,56 @@ def cmd_export(args) -> int:
                                f"{gmap.resolution:g} m, {gmap.n_free} free, origin (cell corner) "
                                f"{gmap.origin[0] - gmap.resolution / 2:g}, {gmap.origin[1] - gmap.resolution / 2:g}",
                                soft_wrap=True)
+    return 0
+
+
+def cmd_uncertainty(args) -> int:
+    """`get dt/<scene>/gainmap?uncertainty` drawn by common/twin/figure.py over the current map's geometry."""
+    import numpy as np
+
+    from client.zenoh_client import Client
+    from common import keys, schemas
+    from common.render import save_png
+    from common.twin.calibrate import uncertainty_from_msg
+    from common.twin.figure import render_uncertainty
+
+    out = _out_path(args.out, (".png",))
+    with Client(args.connect, config=args.config) as client:
+        unc = uncertainty_from_msg(client.get_one(f"{keys.gainmap(args.scene)}?uncertainty"))
+        gmap = schemas.gainmap_from_msg(client.get_one(keys.gainmap(args.scene)))
+    std = np.asarray(unc["std_db"], float)
+    source = unc.get("source") or {}
+    what = (f"calibrated from {source['calibrated_from']:,} measurements in {unc['cells']:,} cells"
+            if source.get("calibrated_from") else "the prior (no measurements)")
+    img = render_uncertainty(gmap, std, width=args.width, title=f"posterior std: {what}")
+    save_png(img, out)
+    finite = std[np.isfinite(std)]
+    _console().print(f"{out}: map {unc['version']}, {what}; std {finite.min():.2f}..{finite.max():.2f} dB "
+                     f"(median {np.median(finite):.2f})", soft_wrap=True)
+    return 0
+
+
+def cmd_reset(args) -> int:
+    """The calibration_reset put on dt/<scene>/config, then the map followed until it is the prior again."""
+    from client.zenoh_client import Client
+    from common import keys, schemas
+    from common.errors import Timeout
+    from common.twin.calibrate import reset_msg
+    from transport.session import put_msg
+
+    with Client(args.connect, config=args.config) as client:
+        put_msg(client.session, keys.scene_config(args.scene), reset_msg())
+        deadline = time.monotonic() + args.wait
+        while True:
+            gmap = schemas.gainmap_from_msg(client.get_one(keys.gainmap(args.scene)))
+            if not (gmap.source or {}).get("calibrated_from"):
+                break
+            if time.monotonic() > deadline:
+                raise Timeout("timeout", f"the gain map is still calibrated {args.wait:g} s after the reset "
+                              f"(version {gmap.version}): is the gainmap service up?")
+            time.sleep(0.2)
+    _console().print(f"{args.scene}: the measurements are forgotten; the map is the prior again (version "
+                     f"{gmap.version})", soft_wrap=True)
     return 0
 
 

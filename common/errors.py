@@ -212,6 +212,7 @@ CODES: dict[str, Code] = dict([
     _c("no_vision", _I, "a request with images to a site whose model reads none (--no-vision)"),
     _c("no_vlm", _U, "no VLM site is live, or none could answer"),
     _c("not_found", _I, "the web view has no such page or action (HTTP 404)"),
+    _c("not_driving", _I, "a new path (a replan) for a robot whose drive has ended"),
     _c("not_ready", _I, "a job part, job result or trajectory that does not exist yet"),
     _c("off_map", _I, "a start, goal or point outside the map's bounds"),
     _c("path_at_wall", _I, "a path point closer to the room's wall than the robot's body allows"),

@@ -394,8 +394,10 @@ def test_the_robot_measures_the_truth_at_its_true_pose_at_10_hz_and_sees_the_acc
     assert sum(len(m) for m in msgs) == len(t)                         # every batch is a valid message
 
 
-def test_by_default_the_robot_measures_the_map_it_drives_on_and_a_fraction_resolves_at_the_start(scene, gmap):
-    plain = drive(scene, gmap, LINE).measurements
+def test_a_drive_measures_only_when_asked_the_plain_truth_is_the_map_and_a_fraction_resolves_at_the_start(scene, gmap):
+    unasked = drive(scene, gmap, LINE).measurements  # the paper's drives leave the twin's map as it is
+    assert not unasked or not unasked.get("count"), unasked
+    plain = drive(scene, gmap, LINE, truth=TruthParams()).measurements
     assert plain["truth"] == TruthParams().to_dict() and plain["count"] > 35
     (x0, y0), step = gmap.origin, gmap.resolution
     grid = RegularGridInterpolator((y0 + np.arange(gmap.shape[0]) * step, x0 + np.arange(gmap.shape[1]) * step),
@@ -420,11 +422,11 @@ def test_a_drive_refuses_a_truth_its_scene_cannot_hold_before_anything_moves(sce
 def test_the_world_keeps_the_truths_prior_when_its_map_moves_on(scene, gmap):
     flat = GainMap(gmap.resolution, gmap.origin, np.where(gmap.free, 0.5, np.nan),
                    gain_db=np.where(gmap.free, -50.0, np.nan))
-    r = drive(scene, flat, LINE)
+    r = drive(scene, flat, LINE, truth=TruthParams())
     assert set(r.measurements["gain_db"]) == {-50.0}                  # the world's own map by default
     with World(scene, flat, prior=gmap) as w:
         w.add_robot("r", *LINE[0])
-        m = w.start("r", LINE)
+        m = w.start("r", LINE, truth=TruthParams())
         w.run()
     assert len(set(m.result.measurements["gain_db"])) > 10 and max(m.result.measurements["gain_db"]) < -40
 
@@ -451,3 +453,35 @@ def test_the_service_holds_a_drives_batches_until_the_drive_has_its_id():
     sent = [out.get_nowait(), out.get_nowait()]
     assert [k for k, _ in sent] == ["dt/lab/robot/r1/gain"] * 2
     assert [(m["drive"], m["t"]) for _, m in sent] == [("d7", [0.0]), ("d7", [0.1])]
+
+
+def test_a_new_path_is_taken_over_at_the_next_control_period_and_the_trip_is_measured(scene, gmap):
+    """World.switch (a replan): the mission follows the new path from where the robot is, keeps both paths in
+    `paths`, judges tracking against the path in force, and reports the trip at its measured levels."""
+    along = [gmap.point(i, 9) for i in range(5, 20)]
+    with World(scene, gmap) as w:
+        w.add_robot("r", *along[0], 0.0)
+        with pytest.raises(InputError, match="not driving") as e:
+            w.switch("r", along)
+        assert e.value.code == "not_driving"
+        m = w.start("r", along, threshold=0.3, truth=TruthParams())
+        for _ in range(120):  # 2 s
+            w.step()
+        i, j = gmap.snap(*w.pose("r")[:2])
+        up = [gmap.point(i, jj) for jj in range(j, j + 8)]
+        adopted = []
+        w.switch("r", up, adopted.append)
+        assert adopted == [] and m.polyline.end.tolist() == list(along[-1])  # not before its next period
+        w.step()
+        assert adopted == [2.0]
+        w.run()
+    r = m.result
+    assert r.reached and math.hypot(*(np.array(r.trajectory[-1][1:3]) - up[-1])) < 0.03
+    assert [(p["t"], len(p["points"])) for p in r.paths] == [(0.0, 15), (2.0, 8)]
+    assert r.tracking_error_max < 0.05  # against the old path the end would be 0.77 m off
+    levels = [gmap.level[jj, ii] for ii, jj in [(i2, 9) for i2 in range(5, i)] + [(i, jj) for jj in range(j, j + 8)]]
+    assert r.trip["waypoints"] == len(levels)  # the cells driven through, old path then new
+    # measured between waypoints (bilinear), so a visit's level may differ from its cell's by one
+    assert abs(r.trip["experienced_gain"] - np.mean(levels) / 10) < 0.03
+    assert r.trip["meets"] == (r.trip["experienced_gain"] >= 0.3) and r.trip["surplus"] == pytest.approx(
+        round((r.trip["experienced_gain"] - 0.3) * len(levels), 6), abs=1e-5)

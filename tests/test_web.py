@@ -8,15 +8,21 @@ import subprocess
 import sys
 import threading
 
+import types
+
 import numpy as np
 import pytest
+import zenoh
 
+from common import schemas, signing
 from common.dtmap import default_gainmap
 from common.errors import InputError, Unavailable
 from common.render import LEVEL_RGB
+from common.twin.calibrate import calibrate, uncertainty_msg
 from services.web.httpd import WebServer
 from services.web.server import Actions, handler_class, method_catalogue
-from services.web.state import MAX_LISTED, MAX_TRAIL, Hub, TwinState, map_view, sse
+from services.web.state import (MAX_DRAWN, MAX_LISTED, MAX_MEASURED, MAX_PATHS, MAX_ROBOTS, MAX_TRAIL, Hub,
+                                TwinState, map_view, sse)
 
 
 def events(q) -> list[tuple[str, dict]]:
@@ -80,6 +86,67 @@ def test_a_drive_result_replaces_the_trail_with_the_executed_trajectory_and_its_
     assert st.robots["r1"]["pose"]["x"] == 0.06 and len(st.robots["r1"]["trail"]) == 3
     (_, ev), = st.on_pose("r1", pose(0.0, 1.0))  # the next drive
     assert ev["new"] and st.robots["r1"]["drive"] is None
+
+
+def test_measurements_reach_the_page_the_newest_kept_per_robot_and_a_reset_map_drops_them():
+    st = TwinState("lab", robots=["r1"])
+    batch = schemas.measurements_msg("r1", "d1", [0.0, 0.1], [1.0, 1.04], [2.0, 2.0], [-60.04, -61.0])
+    assert st.on_gain("r1", batch) == [("gain", {"robot": "r1", "samples": [[1.0, 2.0, -60.0], [1.04, 2.0, -61.0]]})]
+    n = 1000
+    for k in range(3):  # 3,002 samples in all: the newest MAX_MEASURED stay
+        st.on_gain("r1", schemas.measurements_msg("r1", "d1", np.arange(n) * 0.1, np.full(n, float(k)), np.zeros(n),
+                                                  np.full(n, -70.0)))
+    kept = st.robots["r1"]["measured"]
+    assert len(kept) == MAX_MEASURED and kept[-1] == [2.0, 0.0, -70.0] and kept[0][0] == 1.0  # batches 1 and 2
+    with pytest.raises(InputError, match="gain_db must be finite"):
+        st.on_gain("r1", {**batch, "gain_db": [float("nan"), 1.0]})
+    gmap = default_gainmap("lab")
+    calibrated = calibrate(gmap, [-2.5], [-1.0], [-50.0]).gmap
+    st.on_map(map_view(calibrated, LEVEL_RGB))
+    assert st.map["calibrated_from"] == 1 and len(st.robots["r1"]["measured"]) == MAX_MEASURED
+    st.on_map(map_view(gmap, LEVEL_RGB))  # the prior again: a calibration reset or a scene update
+    assert st.map["calibrated_from"] is None and st.robots["r1"]["measured"] == []
+    for k in range(MAX_ROBOTS + 20):  # any client may put on any robot's key: the robots kept are bounded
+        st.on_gain(f"fake{k}", batch)
+    assert len(st.robots) == MAX_ROBOTS and st.counts["unlisted"] == 21 and st.on_pose("fake99", pose(0, 0)) == []
+
+
+def test_each_path_a_robot_follows_is_kept_for_its_drive_thinned_and_bounded():
+    st = TwinState("lab", robots=["r1"])
+    first = schemas.robot_path_msg("r1", "d1", 0.0, "start", [[0, 0], [1, 0]], map_version="v1")
+    (name, ev), = st.on_path("r1", first)
+    assert name == "path" and ev["new"] and ev["path"]["why"] == "start" and ev["path"]["path"] == [[0.0, 0.0], [1.0, 0.0]]
+    long = [[0.01 * k, 0.0] for k in range(3 * MAX_DRAWN)]
+    for k in range(1, MAX_PATHS + 3):
+        (_, ev), = st.on_path("r1", schemas.robot_path_msg("r1", "d1", 2.0 * k, "shortfall", long, surplus=-0.1 * k,
+                                                          replan=k))
+        assert not ev["new"]
+    paths = st.robots["r1"]["paths"]
+    assert [p["replan"] for p in paths] == list(range(3, MAX_PATHS + 3))  # the latest MAX_PATHS of the drive
+    assert len(paths[-1]["path"]) == MAX_DRAWN and paths[-1]["path"][0] == long[0] and paths[-1]["path"][-1] == long[-1]
+    assert paths[-1]["surplus"] == pytest.approx(-0.1 * (MAX_PATHS + 2))
+    (_, ev), = st.on_path("r1", schemas.robot_path_msg("r1", "d2", 0.0, "start", [[5, 5], [6, 5]]))  # the next drive
+    assert ev["new"] and [p["drive"] for p in st.robots["r1"]["paths"]] == ["d2"]
+    with pytest.raises(InputError, match="why must be one of"):
+        st.on_path("r1", {**first, "why": "whim"})
+    assert st.snapshot()["robots"]["r1"]["paths"][0]["path"] == [[5.0, 5.0], [6.0, 5.0]]
+
+
+def test_a_drive_result_reaches_the_page_without_its_measurement_columns_and_replan_paths():
+    st = TwinState("lab", robots=["r1"])
+    n = 3000
+    record = {"count": n, "mean_db": -61.5, "hz": 10, "stride": 1, "t": [0.1] * n, "x": [0.0] * n, "y": [0.0] * n,
+              "gain_db": [-61.5] * n, "truth": {"events": [{"ap": 0, "kind": "off", "at_s": 3.0}]}}
+    replans = [{"t": 0.5 * k, "why": "shortfall", "replan": k, "surplus": -0.2, "path": [[0, 0]] * 100}
+               for k in range(100)]
+    result = {"robot_id": "r1", "reached": True, "trajectory": [[0.0, 0.0, 0.0, 0.0]], "gain_samples": [[0.0, 0.5]],
+              "measurements": record, "replans": replans}
+    (_, ev), _ = st.on_drive("d1", "result", {"state": "done", "result": result})
+    sent = ev["msg"]["result"]
+    assert sent["measurements"] == {"count": n, "mean_db": -61.5, "hz": 10, "stride": 1, "truth": record["truth"]}
+    assert len(sent["replans"]) == 64 and sent["replans"][-1] == {"t": 49.5, "why": "shortfall", "replan": 99,
+                                                                  "surplus": -0.2}
+    assert len(sse("drive", ev)) < 10_000  # not the 12,000 measurement values nor the paths
 
 
 def test_health_and_vlm_sites_follow_liveliness():
@@ -186,12 +253,35 @@ class FakeClient:
         self.calls.append(("heatmap", (scene,), params))
         return b"\x89PNG fake"
 
+    timeout = 5.0
+    replies: list = []  # what `session.get` answers (the uncertainty layer's get)
+
+    @property
+    def session(self):
+        def get(selector, timeout):
+            self.calls.append(("session.get", (selector,), {}))
+            return list(self.replies)
+        return types.SimpleNamespace(get=get)
+
+
+SERVICE_KEY = bytes(range(32))
+
+
+def reply(msg, key="dt/lab/gainmap", signed=True):
+    """A Zenoh reply carrying `msg`, signed with SERVICE_KEY (as the gain-map service signs) or not."""
+    payload = schemas.encode(msg)
+    sig = signing.sign(SERVICE_KEY, key, payload) if signed else None
+    return types.SimpleNamespace(err=None, ok=types.SimpleNamespace(
+        key_expr=key, payload=zenoh.ZBytes(payload), encoding=schemas.MSGPACK,
+        attachment=None if sig is None else zenoh.ZBytes(sig)))
+
 
 @pytest.fixture(params=[False, True], ids=["full", "read-only"])
 def web(request):
     hub, client = Hub(TwinState("lab", robots=["r1"])), FakeClient()
     hello = {"scene": "lab", "read_only": request.param, "methods": method_catalogue()}
-    server = WebServer(("127.0.0.1", 0), handler_class(hub, Actions(client, "lab", hub), hello, request.param))
+    server = WebServer(("127.0.0.1", 0), handler_class(hub, Actions(client, "lab", hub, SERVICE_KEY), hello,
+                                                       request.param))
     threading.Thread(target=server.serve_forever, daemon=True).start()
     yield server.server_address[1], client, hub, request.param
     hub.close()
@@ -280,6 +370,26 @@ def test_errors_come_back_with_their_message_and_the_status_of_their_class(web):
     for path, body, ctype, want, code in bad:
         status, _, reply = call(port, "POST", path, body, ctype)
         assert (status, json.loads(reply)["error"]) == (want, code), path
+
+
+def test_the_uncertainty_layer_gets_the_signed_std_of_the_current_map_read_only_too(web):
+    port, client, _, _ = web
+    gmap = default_gainmap("lab")
+    cal = calibrate(gmap, [-2.5, -2.4], [-1.0, -1.0], [-50.0, -51.0])
+    forged = uncertainty_msg(calibrate(gmap, [0.0], [0.0], [-40.0]))
+    client.replies = [reply(forged, signed=False), reply(uncertainty_msg(cal))]
+    status, _, body = call(port, "GET", "/api/uncertainty")
+    view = json.loads(body)
+    assert status == 200 and client.calls[-1] == ("session.get", ("dt/lab/gainmap?uncertainty",), {})
+    std = np.array([np.nan if v is None else v for v in view["std"]]).reshape(gmap.shape)  # rows from j = 0
+    assert view["version"] == cal.gmap.version and view["samples"] == 2 and view["sigma"] == pytest.approx(4.0, abs=0.01)
+    assert np.allclose(std, np.round(cal.std_db, 2), equal_nan=True)
+    i, j = np.round((np.array([-2.5, 0.0]) - gmap.origin[0]) / gmap.resolution).astype(int), \
+        np.round((np.array([-1.0, 0.0]) - gmap.origin[1]) / gmap.resolution).astype(int)
+    assert std[j[0], i[0]] < 1.0 and std[j[1], i[1]] > 3.5  # known where measured, not where forged
+    client.replies = [reply(forged, signed=False)]
+    status, _, body = call(port, "GET", "/api/uncertainty")
+    assert status == 503 and "no signed answer" in json.loads(body)["message"]
 
 
 def test_scott_dt_view_without_a_system_says_so_with_the_unavailable_exit_code():

@@ -128,11 +128,15 @@ class Client:
 
     # -- the planner ------------------------------------------------------
     def submit(self, scene: str, start, goal, threshold: float, method: str | None = None, *, focus=None,
-               params: dict | None = None, wait: bool = False, request_id: str | None = None) -> dict:
+               params: dict | None = None, wait: bool = False, request_id: str | None = None,
+               surplus: float = 0.0) -> dict:
         """Query the plan key: a job handle, or with `wait` the result if it came within the planner's wait.
-        `request_id` (default: a fresh one) makes a repeated submit return the same job."""
+        `request_id` (default: a fresh one) makes a repeated submit return the same job; `surplus`: the
+        credit of a trip's rest (PlanRequest.surplus)."""
         p = {"start": point_param(start), "goal": point_param(goal), "threshold": repr(float(threshold)),
              "client": self.name, "request_id": request_id or new_request_id(self.name)}
+        if surplus:
+            p["surplus"] = repr(float(surplus))
         if method:
             p["method"] = method
         if focus:
@@ -239,7 +243,7 @@ class Client:
 
     def plan(self, scene: str, start, goal, threshold: float, method: str | None = None, *, focus=None,
              params: dict | None = None, on_progress=None, request_id: str | None = None,
-             reconnect_s: float = 15.0) -> dict:
+             reconnect_s: float = 15.0, surplus: float = 0.0) -> dict:
         """Submit and follow to the end: the job's result message (state done, failed or cancelled).
 
         Asks the planner to wait, so a job that ends within its wait comes back in one round trip.
@@ -257,7 +261,7 @@ class Client:
         while True:  # the same request id each time: a submit that did arrive is not made twice
             try:
                 msg = self.submit(scene, start, goal, threshold, method, focus=focus, params=params, wait=True,
-                                  request_id=request_id)
+                                  request_id=request_id, surplus=surplus)
                 break
             except Unavailable as e:
                 if e.code not in ("unavailable", "unreachable") or time.monotonic() + backoff > give_up:
@@ -272,10 +276,13 @@ class Client:
 
     # -- the robot simulator ----------------------------------------------
     def navigate(self, scene: str, robot: str, path=None, *, job: str | None = None, threshold: float | None = None,
-                 params: dict | None = None, reset: bool = False) -> dict:
-        """Send a robot along a path (or a planner job's path): the drive job's handle (follow it)."""
+                 params: dict | None = None, reset: bool = False, truth: dict | None = None,
+                 replan: dict | None = None) -> dict:
+        """Send a robot along a path (or a planner job's path): the drive job's handle (follow it).  `truth`:
+        what it measures (TruthParams fields); `replan`: replan while driving (ReplanParams fields; needs
+        `threshold`)."""
         msg = schemas.navigate(None if path is None else [[float(x), float(y)] for x, y in path], job=job,
-                               threshold=threshold, params=params, reset=reset)
+                               threshold=threshold, params=params, reset=reset, truth=truth, replan=replan)
         rid = new_request_id(self.name)
         return self.submit_once(f"{keys.robot(scene, robot, 'navigate')}?client={self.name};request_id={rid}",
                                 payload=schemas.encode(msg))

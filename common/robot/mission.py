@@ -17,6 +17,10 @@ and yaw rate 0), whether the drive reached its goal, was cancelled or failed.  A
 {robot, t, x, y, gain_db}, equal-length lists (schemas.measurements_msg adds the drive).
 A contact with a body counts as a new collision when the robot had not touched
 that body for COLLISION_GAP simulated seconds (scraping along a wall is one).
+
+Replanning (common/twin/replan.py): whoever drives the mission reads what it measured (`samples`) and may
+hand it a new path (`switch`, from any thread): the mission keeps following its current path until its next
+control period, then follows the new one from where it is (speed kept), and records it in `paths`.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from common.robot.params import RobotParams
 from common.robot.paths import Polyline
 from common.robot.result import (GAIN_HZ, DriveResult, clearance, gains_at, measurement_record, path_gain,
                                  tracking_errors)
+from common.twin.replan import passed, trip_summary
 from common.twin.truth import RadioTruth
 
 Emit = Callable[[str, dict], None]
@@ -95,6 +100,9 @@ class Mission:
         self._collisions, self._touching = [], {}  # body name -> last time touched
         self._true = tuple(float(v) for v in pose)
         self._v = self._w = 0.0
+        self._segments = [(0, self.polyline)]    # (first trajectory sample, polyline followed from there)
+        self._paths = [{"t": 0.0, "k": 0, "points": np.asarray(planned, float).round(5).tolist()}]
+        self._pending = None                     # a path handed over by `switch`, adopted at the next period
 
     # -- the caller's side ---------------------------------------------------
     @property
@@ -109,6 +117,16 @@ class Mission:
         """The result once the mission ended (None if it has not within timeout seconds)."""
         self._done.wait(timeout)
         return self.result
+
+    def samples(self) -> list[tuple[float, float, float, float]]:
+        """What the receiver measured so far, (t, x, y, gain_db) at the true pose (a copy; thread-safe)."""
+        return self._measured[:]
+
+    def switch(self, planned, tracked, on_adopted: Callable[[float], None] | None = None) -> None:
+        """Follow `tracked` (the new path `planned`, from the robot's position if it is off its start) from the
+        next control period on; `on_adopted(t)` is told the sim time it took over.  Thread-safe (World.switch
+        checks the path first)."""
+        self._pending = (np.asarray(planned, float), np.asarray(tracked, float), on_adopted)
 
     # -- the World's side ------------------------------------------------------
     def control(self, true_pose, true_velocity, wheel_angles, scan: Callable | None = None):
@@ -134,6 +152,8 @@ class Mission:
         if self.t >= p.time_limit:
             return self._finish("time_limit", f"the goal was not reached within the time limit of "
                                 f"{p.time_limit:g} s (simulated)")
+        if self._pending is not None:
+            self._adopt(*self._pending)
         v, w, arrived = self.controller.command(*est, 1.0 / p.control_hz)
         if arrived:
             return self._finish_at_goal()
@@ -150,6 +170,18 @@ class Mission:
 
     def advance(self, dt: float) -> None:
         self.t += dt
+
+    def _adopt(self, planned: np.ndarray, tracked: np.ndarray, on_adopted) -> None:
+        """The new path takes over: a controller on it, at the speed the robot has."""
+        self._pending = None
+        old, self.polyline = self.controller, Polyline(tracked)
+        self.controller = PurePursuit(self.polyline, self.params, self.geometry.track)
+        self.controller.v, self.controller.w = old.v, old.w
+        k = len(self._trajectory)
+        self._segments.append((k, self.polyline))
+        self._paths.append({"t": round(self.t, 4), "k": k, "points": planned.round(5).tolist()})
+        if on_adopted is not None:
+            on_adopted(round(self.t, 4))
 
     # -- recording and the end ---------------------------------------------------
     def _record(self, est, scan) -> None:
@@ -216,6 +248,11 @@ class Mission:
         return self._finish("goal_missed", f"the robot's estimate reached the goal, but its true pose is "
                             f"{error:.3f} m from it (tolerance {self.params.goal_tolerance:g} m)")
 
+    def _trip(self) -> dict:
+        """The trip as measured (common/twin/replan.py): waypoints passed, their experienced mean, against G."""
+        _, x, y, db = (zip(*self._measured) if self._measured else ([], [], [], []))
+        return trip_summary(passed(self.gmap, x, y, db, self.truth.norm), self.threshold)
+
     def _finish(self, reason: str, message: str):
         if self.done:
             return None
@@ -228,7 +265,7 @@ class Mission:
         self._emit_gain()
         traj = np.array(self._trajectory)[:, 1:3]
         gains = gains_at(self.gmap, self._gain_xy) if self._gain_xy else np.array([])
-        rms, worst = tracking_errors(traj, self.polyline)
+        rms, worst = tracking_errors(traj, self._segments)
         goal = self.polyline.end
         wall = time.perf_counter() - self._wall0
         self.result = DriveResult(
@@ -245,6 +282,8 @@ class Mission:
             experienced_gain=round(float(gains.mean()), 6) if len(gains) else None,
             measurements=None if self.truth is None else measurement_record(self._measured,
                                                                             self.truth.params.to_dict()),
+            trip=None if self.truth is None else self._trip(),
+            paths=self._paths,
             executed_path_gain=path_gain(self.gmap, traj),
             planned_gain=path_gain(self.gmap, self.planned),
             threshold=self.threshold, params=self.params.to_dict())

@@ -11,7 +11,12 @@
   average over the planned path's waypoints;
 - clearance: the smallest distance between the body's edge and any box or room wall;
 - measurements: the path gain [dB] the robot's receiver read (the drive's radio truth,
-  common/twin/truth.py) at the true pose at GAIN_HZ, as `measurement_record` keeps them.
+  common/twin/truth.py) at the true pose at GAIN_HZ, as `measurement_record` keeps them;
+- trip: the trip as the receiver experienced it (common/twin/replan.py `trip_summary`): the waypoints
+  passed, their mean measured gain (levels under the prior's normalization, the planners' average),
+  against G its sum of (g - G) and whether it meets G;
+- paths: every path the drive followed, [{t, k, points}] from sim time t (trajectory sample k) on: the
+  first at 0, one more per replan the mission adopted (`Mission.switch`).
 """
 
 from __future__ import annotations
@@ -56,6 +61,8 @@ class DriveResult:
     threshold: float | None       # G, when the caller gave it
     params: dict
     measurements: dict | None = None  # measurement_record: what the receiver read, the truth's params
+    trip: dict | None = None      # trip_summary of the measured gains (None without a truth)
+    paths: list = dataclasses.field(default_factory=list)  # [{t, k, points}]: the paths followed, in order
 
     @property
     def collision_count(self) -> int:
@@ -83,16 +90,20 @@ def measurement_record(samples, truth: dict) -> dict:
             "gain_db": g, "truth": truth}
 
 
-def tracking_errors(samples: np.ndarray, polyline) -> tuple[float, float]:
-    """(RMS, max) distance of (M, 2) points from the polyline.
+def tracking_errors(samples: np.ndarray, segments) -> tuple[float, float]:
+    """(RMS, max) distance of (M, 2) points from the path in force at each: `segments` [(k, polyline), ...], the
+    polyline followed from sample k on (the first k is 0; a replan adds one).
 
     >>> from common.robot.paths import Polyline
-    >>> tracking_errors(np.array([[0, 0.1], [1, -0.1]]), Polyline([[0, 0], [1, 0]]))
+    >>> tracking_errors(np.array([[0, 0.1], [1, -0.1]]), [(0, Polyline([[0, 0], [1, 0]]))])
     (0.1, 0.1)
+    >>> tracking_errors(np.array([[0, 0.1], [1, 0.3]]), [(0, Polyline([[0, 0], [1, 0]])), (1, Polyline([[1, 0], [1, 1]]))])
+    (0.070711, 0.1)
     """
     if len(samples) == 0:
         return 0.0, 0.0
-    d = polyline.distance(samples)
+    ends = [k for k, _ in segments[1:]] + [len(samples)]
+    d = np.concatenate([line.distance(samples[k:end]) for (k, line), end in zip(segments, ends) if end > k])
     return round(float(np.sqrt(np.mean(d ** 2))), 6), round(float(d.max()), 6)
 
 

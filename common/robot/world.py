@@ -174,15 +174,15 @@ class World:
         The path is refused before anything moves: `empty_path`, `bad_path`, `off_map`,
         `path_in_obstacle`, `path_at_wall`.  A robot more than ON_PATH from the first point
         drives there first, and that leg is checked too.  `threshold` is G, reported back
-        with the gains.  `truth`: what the robot measures (default: the prior as it is, no
-        noise); its events' `at_fraction` resolve against the planned path's nominal drive
-        time, its length at max_speed.  `validate=False` drives the path unchecked: for
+        with the gains.  `truth`: what the robot measures (None: it measures nothing;
+        `TruthParams()`: the prior as it is, no noise); its events' `at_fraction` resolve against
+        the planned path's nominal drive time, its length at max_speed.  `validate=False` drives the path unchecked: for
         experiments that mean to hit something, never for requests.
         """
         params = params or RobotParams()
         planned = as_points(path)
-        truth = truth or TruthParams()  # built before the lock: an event's model maps take time
-        radio = RadioTruth(self.scene, self.prior, truth.resolved(Polyline(planned).length / params.max_speed))
+        radio = None if truth is None else RadioTruth(  # built before the lock: an event's model maps take time
+            self.scene, self.prior, truth.resolved(Polyline(planned).length / params.max_speed))
         if threshold is not None and not (isinstance(threshold, (int, float)) and not isinstance(threshold, bool)
                                           and 0.0 <= threshold <= 1.0):
             raise InputError("bad_threshold", f"gain threshold G must lie in [0, 1], got {threshold!r}")
@@ -212,6 +212,25 @@ class World:
                               should_stop=should_stop, truth=radio)
             self._missions[robot_id] = mission
             return mission
+
+    def switch(self, robot_id: str, path, on_adopted=None) -> None:
+        """Hand a driving robot a new path (a replan), checked as `start` checks one, with the leg from where the
+        robot stands to its start; the mission takes it over at its next control period (`Mission.switch`)."""
+        planned = as_points(path)
+        with self._lock:
+            mission = self._missions.get(robot_id)
+            if mission is None:
+                raise InputError("not_driving", f"robot '{robot_id}' is not driving a mission")
+            x, y, _ = self.pose(robot_id)
+            tracked = planned if math.hypot(*(planned[0] - (x, y))) <= ON_PATH else np.vstack([[x, y], planned])
+            check_path(self.gmap, planned, self.scene.bounds, self.geometry.body_radius)
+            if len(tracked) > len(planned):
+                try:
+                    check_path(self.gmap, tracked[:2], self.scene.bounds, self.geometry.body_radius)
+                except InputError as e:
+                    raise InputError(e.code, f"from the robot's position to the new path's start: {e.message}") \
+                        from None
+            mission.switch(planned, tracked, on_adopted)
 
     @property
     def active(self) -> bool:

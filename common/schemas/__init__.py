@@ -23,8 +23,8 @@ from common.schemas.params import (HEATMAP_WIDTH, MAX_HEATMAP_JOBS, PAGE_DEFAULT
                                    WAIT_DEFAULT_S, WAIT_MAX_S, HeatmapQuery, PlanQuery, focus_on_map, on_map,
                                    parse_focus_param, parse_heatmap_params, parse_page_params, parse_plan_params,
                                    parse_point, parse_wait, reply_encoding)
-from common.schemas.twin import (MAX_BATCH, REASONS, Measurements, measurements_from_msg, measurements_msg,  # noqa: F401
-                                 robot_path_msg)
+from common.schemas.twin import (MAX_BATCH, MAX_PATH_POINTS, REASONS, Measurements, measurements_from_msg,  # noqa: F401
+                                 measurements_msg, robot_path_from_msg, robot_path_msg)
 from common.schemas.vlm import (CHAT_MAX_BYTES, CHAT_MAX_TIMEOUT_S, CHAT_MAX_TOKENS, CHAT_ROLES,  # noqa: F401
                                 MAX_VLM_SITES, chat_answer, chat_images, chat_request, chat_request_from_msg,
                                 vlm_config, vlm_config_from_msg)

@@ -178,12 +178,16 @@ def job_result(job_id: str, state: str, *, result: dict | None = None, error: di
 
 
 def navigate(path: list | None = None, *, job: str | None = None, threshold: float | None = None,
-             params: dict | None = None, reset: bool = False, truth: dict | None = None) -> dict:
+             params: dict | None = None, reset: bool = False, truth: dict | None = None,
+             replan: dict | None = None) -> dict:
     """Drive a path ([[x, y], ...] m) or a planner job's path (`job`); `reset` places the robot at the
     path's start first (otherwise it drives there from where it stands); `params`: RobotParams fields;
-    `truth`: TruthParams fields, what the robot measures (common/twin/truth.py; none: the map as it is)."""
+    `truth`: TruthParams fields, what the robot measures (common/twin/truth.py; None: it measures nothing,
+    {}: the map as it is); `replan`: ReplanParams fields, replan while driving (common/twin/replan.py;
+    None: never; a replanning drive measures, by default the map as it is)."""
     return {"v": V, "kind": "navigate", "path": path, "job": job, "threshold": threshold,
-            "params": dict(params or {}), "reset": bool(reset), "truth": dict(truth or {})}
+            "params": dict(params or {}), "reset": bool(reset),
+            **({} if truth is None else {"truth": dict(truth)}), **({} if replan is None else {"replan": dict(replan)})}
 
 
 def pose(sample: dict) -> dict:

@@ -92,3 +92,39 @@ def robot_path_msg(robot: str, drive: str | None, t: float, why: str, path, *, m
     return {"v": V, "kind": "robot_path", "robot": robot, "drive": drive, "t": float(t), "why": why,
             "replan": int(replan), "map_version": map_version, "surplus": float(surplus),
             "path": [[float(x), float(y)] for x, y in path]}
+
+
+MAX_PATH_POINTS = 20_000  # points of a followed path (a simple path on the lab's grid has at most 4,416)
+
+
+def robot_path_from_msg(msg: dict) -> dict:
+    """A robot path message's fields, checked: names, a REASONS `why`, finite numbers, 1-MAX_PATH_POINTS
+    [x, y] points (what the web view and the ros2 service read of dt/<scene>/robot/<id>/path).
+
+    >>> m = robot_path_from_msg(robot_path_msg("r1", "d1", 3.0, "shortfall", [[0, 0], [1, 0]], replan=2))
+    >>> m["why"], m["replan"], m["path"]
+    ('shortfall', 2, [[0.0, 0.0], [1.0, 0.0]])
+    >>> robot_path_from_msg({**m, "v": 1, "kind": "robot_path", "path": [[0, float("inf")]]})
+    Traceback (most recent call last):
+    ...
+    common.errors.InputError: robot path: path must be 1-20000 finite [x, y] points
+    """
+    expect(msg, "robot_path")
+    robot, drive, why, version = msg.get("robot"), msg.get("drive"), msg.get("why"), msg.get("map_version")
+    if not all(v is None or (isinstance(v, str) and 0 < len(v) <= 64) for v in (robot, drive, version)) or not robot:
+        raise InputError("bad_message", f"robot path: robot, drive and map_version must be names, got {shown(robot)}")
+    if why not in REASONS:
+        raise InputError("bad_message", f"robot path: why must be one of {', '.join(REASONS)}, got {shown(why)}")
+    t, surplus, replan, path = msg.get("t"), msg.get("surplus", 0.0), msg.get("replan", 0), msg.get("path")
+    if not all(_finite(v) for v in (t, surplus)) or isinstance(replan, bool) or not isinstance(replan, int) \
+            or not 0 <= replan < 1 << 31:
+        raise InputError("bad_message", "robot path: t and surplus must be finite numbers, replan a count")
+    if not (isinstance(path, list) and 0 < len(path) <= MAX_PATH_POINTS and all(
+            isinstance(p, (list, tuple)) and len(p) == 2 and _finite(p[0]) and _finite(p[1]) for p in path)):
+        raise InputError("bad_message", f"robot path: path must be 1-{MAX_PATH_POINTS} finite [x, y] points")
+    return {"robot": robot, "drive": drive, "t": float(t), "why": why, "replan": replan, "map_version": version,
+            "surplus": float(surplus), "path": [[float(x), float(y)] for x, y in path]}
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

@@ -23,9 +23,12 @@ the services following the map keep its last 4 versions (services/_runtime.py Ma
 pinned to a version still finds it 8 s later.  A new prior (a scene update) drops the measurements:
 they measured the old world.  A bad batch is dropped and counted (health `refused`), logged at the
 1st, 2nd, 4th, 8th, ... of them.
+--no-calibrate (env SCOTT_DT_CALIBRATE=false) keeps the prior whatever is measured: a twin that does not
+learn (benchmarks/replan.py's stale map); the batches are still checked, and dropped.
 Health details: map_version, prior_version, measurements, scene_hash, map_source, and the recipe updates use.
 """
 
+import argparse
 import concurrent.futures
 import logging
 import os
@@ -123,7 +126,7 @@ class SceneMap:
 
 class GainmapService:
     def __init__(self, args):
-        self.state = SceneMap(args.scene, args.backend, args.samples)
+        self.args, self.state = args, SceneMap(args.scene, args.backend, args.samples)
         self.svc = Service("gainmap", args, details=self.state.details)
         self.map_key, self.config_key = keys.gainmap(args.scene), keys.scene_config(args.scene)
         # one recomputation at a time, in order: the last put wins
@@ -174,6 +177,8 @@ class GainmapService:
             self.bad_batches += 1
             REFUSED.note(WHAT, e.message if self.bad_batches & (self.bad_batches - 1) == 0 else None)
             return
+        if not self.args.calibrate:
+            return
         self.state.add(m.x, m.y, m.gain_db)
         with self.lock:
             if self.pending:
@@ -218,6 +223,9 @@ def parser():
                    help="backend for changed scenes (env SCOTT_DT_BACKEND; default: the current map's)")
     p.add_argument("--samples", type=int, default=env("SCOTT_DT_SAMPLES") or None,
                    help="sionna rays per access point (env SCOTT_DT_SAMPLES; default: the current map's)")
+    p.add_argument("--calibrate", action=argparse.BooleanOptionalAction,
+                   default=env("SCOTT_DT_CALIBRATE", "true").lower() not in ("false", "0", "no"),
+                   help="fuse the robots' measurements into the map (env SCOTT_DT_CALIBRATE; default: yes)")
     return p
 
 

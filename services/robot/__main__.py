@@ -1,19 +1,26 @@
 """robot: the robot simulator (pybullet): drives planned paths in the twin and measures what the robots experienced.
 
 inputs:  get dt/<scene>/robot/<id>/navigate     payload a navigate message (a path, or a planner job id, and
-                                                 optionally its `truth`: TruthParams, common/twin/truth.py), or
+                                                 optionally its `truth`: TruthParams, common/twin/truth.py, and
+                                                 `replan`: ReplanParams, common/twin/replan.py), or
                                                  selector job=<plan job id>[;reset=true][;threshold=G][;<RobotParams field>=...]
          get dt/<scene>/robot/<id>/trajectory   the robot's last finished drive
          get dt/<scene>/drives/<id>[/<part>|/result?wait=S|/cancel]   the drive jobs (services/_jobs.py)
-         dt/<scene>/gainmap                     followed: a new map while idle reloads the world
+         dt/<scene>/gainmap                     followed: a new map while idle reloads the world (its robots where they stand); while a
+                                                 replanning drive runs, a version that breaks its plan's
+                                                 promise asks for a new plan (services/robot/replan.py)
          get dt/<scene>/jobs/<id>/result        the path of a planner job named by navigate
+         get dt/<scene>/plan                    a replanning drive's new plans (from the robot's waypoint,
+                                                 with the trip's surplus), followed to their result
 outputs: reply a drive job handle;  put dt/<scene>/robot/<id>/pose at >= 10 Hz of simulated time, and once
                                                  more when a drive ends (done, cancelled or failed):
                                                  where the robot stopped, speed and yaw rate 0
          put dt/<scene>/robot/<id>/gain         what it measures while it drives: the drive's radio truth at its
                                                  true pose at 10 Hz of simulated time, a measurements message
                                                  (schemas.measurements_msg) every 0.5 s of it, the rest at the end
-         put dt/<scene>/drives/<id>/{progress,result}
+         put dt/<scene>/robot/<id>/path         the path it follows: at a drive's start ("start") and at each
+                                                 replan it adopts (schemas.robot_path_msg)
+         put dt/<scene>/drives/<id>/{progress,result}  (a replanning drive's result keeps its `replans`)
 One thread steps the physics while any drive runs; every robot of the scene shares one world.
 Drive jobs persist in `<state-dir>/robot-<scene>-jobs.sqlite` (services/_jobs.py): after a restart
 a finished drive still answers, an unfinished one is ended `interrupted` (the simulated world it
@@ -44,15 +51,18 @@ from common.robot.params import RobotParams
 from common.robot.paths import check_path
 from common.robot.world import World
 from common.scenes import Scene, load_scene
+from common.twin.replan import ReplanParams
 from common.twin.truth import TruthParams
 from services._jobdb import JobDB
 from services._jobs import JobContext, JobStore
 from services._submit import request_identity
 from services._runtime import (MapFollower, Service, base_parser, get_replies, map_from_sample, msg_reply, put_msg,
                                scene_cells)
+from services.robot.replan import Replanner
 
 log = logging.getLogger("scott-dt")
 SELECTOR = {"job", "reset", "threshold", "encoding", "_raw", "request_id", "client"}
+TICK_S = 0.05  # wall seconds between a replanning drive's looks at its trip
 
 
 class RobotService:
@@ -97,6 +107,11 @@ class RobotService:
             self.prior = (scene.content_hash(), self.prior_map(gmap))
         old, self.world = self.world, World(scene, gmap, prior=self.prior[1])
         if old is not None:
+            for robot_id in old.robots:  # a new map (a calibration, a moved AP) moves no robot
+                try:
+                    self.world.add_robot(robot_id, *old.pose(robot_id))
+                except InputError as e:  # its place is a box now (a scene update): it goes
+                    log.warning("robot %s left the world: %s", robot_id, e.message)
             old.close()
         self.pending_map = None
         log.info("world built for map %s (%d boxes)", gmap.version, len(scene.boxes))
@@ -154,7 +169,10 @@ class RobotService:
             raise InputError("bad_message", f"expected a 'navigate' message, got '{msg.get('kind')}'")
         path, threshold, planner_job = self.resolve_path(msg)
         robot = RobotParams.from_dict(msg.get("params") or {})
-        truth = TruthParams.from_dict(msg.get("truth") or {})
+        replan = replan_params(msg.get("replan"), threshold)
+        # the robot measures when the drive asks (its truth, or a replanning drive): a drive that does not
+        # leaves the twin's map as it is (the paper's evaluation plans every run on the same map)
+        truth = None if msg.get("truth") is None and not replan else TruthParams.from_dict(msg.get("truth") or {})
         with self.lock:
             if robot_id in self.busy:
                 raise InputError("robot_busy", f"robot '{robot_id}' is driving: cancel its drive first")
@@ -165,16 +183,22 @@ class RobotService:
             self.idle(robot_id)
             raise
         request = {"robot": robot_id, "path": path, "threshold": threshold, "plan_job": planner_job,
-                   "params": robot.to_dict(), "truth": truth.to_dict(), "map_version": self.maps.version}
+                   "params": robot.to_dict(), "truth": truth and truth.to_dict(), "map_version": self.maps.version,
+                   **({"replan": replan.to_dict()} if replan else {})}
+        replanner = replan and Replanner(self, robot_id, mission, path, threshold, replan)
         try:
             job = self.jobs.submit("navigate", request,
-                                   lambda ctx: self.follow(ctx, robot_id, mission, progress, request),
+                                   lambda ctx: self.follow(ctx, robot_id, mission, progress, request, replanner),
                                    client=client, request_id=request_id)
         except BaseException:  # the drive could not be recorded: stop it, nobody could follow it
             mission.cancel()
             self.idle(robot_id)
             raise
         gains.named(job.id)
+        if replanner:
+            replanner.drive = job.id
+        self.out.put((keys.robot(self.args.scene, robot_id, "path"),
+                      schemas.robot_path_msg(robot_id, job.id, 0.0, "start", path, map_version=self.maps.version)))
         return msg_reply(self.jobs.handle(job), params)
 
     def selector(self, params: dict) -> dict:
@@ -201,7 +225,7 @@ class RobotService:
             raise InputError("no_path", f"planner job '{job}' has no path to drive (state {result.get('state')})")
         return plan["path"], plan.get("threshold") if threshold is None else threshold, job
 
-    def start(self, robot_id: str, path, robot: RobotParams, truth: TruthParams, threshold, reset: bool):
+    def start(self, robot_id: str, path, robot: RobotParams, truth: TruthParams | None, threshold, reset: bool):
         world = self.world
         points = check_path(world.gmap, path, world.scene.bounds, world.geometry.body_radius)  # before anything moves
         if robot_id not in world.robots or reset:
@@ -218,8 +242,10 @@ class RobotService:
         self.wake.set()
         return mission, progress, gains
 
-    def follow(self, ctx: JobContext, robot_id: str, mission, progress: dict, request: dict) -> dict:
-        """The drive job: progress while the robot drives, then its result (a cancel stops the robot)."""
+    def follow(self, ctx: JobContext, robot_id: str, mission, progress: dict, request: dict,
+               replanner: Replanner | None = None) -> dict:
+        """The drive job: progress while the robot drives (and its replans), then its result (a cancel stops
+        the robot)."""
         try:
             while not mission.done:
                 if ctx.should_stop():
@@ -228,9 +254,12 @@ class RobotService:
                 if p:
                     ctx.progress("drive", min(0.99, p["fraction"]), f"t = {p['t']:.1f} s, "
                                  f"{p['distance_to_goal']:.2f} m to go, {p['collisions']} collision(s)")
-                mission.wait(0.2)
+                if replanner:
+                    replanner.tick()
+                mission.wait(TICK_S if replanner else 0.2)
             result = {**mission.result.to_dict(), "path": request["path"], "plan_job": request["plan_job"],
-                      "map_version": request["map_version"]}
+                      "map_version": request["map_version"],
+                      **({"replans": replanner.close()} if replanner else {})}
             self.last[robot_id] = {"v": schemas.V, "kind": "drive", **result}
             if mission.result.reason == "cancelled" and ctx.should_stop():
                 raise Cancelled("cancelled", f"drive of robot '{robot_id}' cancelled at t = "
@@ -274,6 +303,17 @@ class GainStream:
     def _send(self, b: dict) -> None:
         self.out.put((self.key, schemas.measurements_msg(b["robot"], self.drive, b["t"], b["x"], b["y"],
                                                          b["gain_db"])))
+
+
+def replan_params(raw, threshold) -> ReplanParams | None:
+    """A navigate's `replan` (None: no replanning); replanning needs the drive's G."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise InputError("bad_param", f"replan must be a mapping of its parameters, got {type(raw).__name__}")
+    if threshold is None:
+        raise InputError("missing_param", "a replanning drive needs its gain threshold G (threshold)")
+    return ReplanParams.from_dict(raw)
 
 
 def _drop(msg) -> None:

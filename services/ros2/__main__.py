@@ -3,12 +3,16 @@
 inputs:  put dt/<scene>/jobs/*/result              every finished plan job (its path is published)
          dt/<scene>/gainmap                        followed: each version republishes both grids
          put dt/<scene>/robot/*/pose               the simulated robots' poses (forwarded at --pose-rate)
+         put dt/<scene>/robot/*/path               the path each robot follows: a drive's first, then each
+                                                   replan (schemas.robot_path_msg), of the robots of --robots
          ROS <ns>/[<robot>/][g<NN>/]goal_pose       geometry_msgs/PoseStamped: a plan from that robot's current
                                                    pose (default --robot) with G = NN/100 (default --threshold)
          ROS <ns>/compute_path_to_pose             nav2_msgs/action/ComputePathToPose: send_goal, get_result,
                                                    cancel_goal (planner_id = method; use_start or the robot's pose)
 outputs: ROS <ns>/plan                              nav_msgs/Path of every finished plan (frame map, poses facing
                                                    along the path, the last one the goal's orientation if known)
+         ROS <ns>/<robot>/plan                      nav_msgs/Path the robot follows, republished at each replan
+                                                   (Nav2's per-robot `plan` in a robot's namespace)
          ROS <ns>/map, <ns>/gain_map               nav_msgs/OccupancyGrid, TRANSIENT_LOCAL: obstacles (100/0) and
                                                    gain (round(100 g), -1 = obstacle), origin at the cell corner
          ROS <ns>/<robot>/pose, <ns>/<robot>/odom   geometry_msgs/PoseStamped and nav_msgs/Odometry (a drive's
@@ -45,6 +49,8 @@ log = logging.getLogger("scott-dt")
 PATH, GRID, POSE = "nav_msgs/msg/Path", "nav_msgs/msg/OccupancyGrid", "geometry_msgs/msg/PoseStamped"
 ODOM = "nav_msgs/msg/Odometry"
 GOAL = "a ROS goal"  # what a goal that starts no plan is counted as in REFUSED (health: `refused`)
+ROBOT_PATH = "a robot path"  # a followed path that is not published (bad, too large, an unknown robot)
+MAX_ROBOT_PATH_BYTES = 1 << 20  # schemas.MAX_PATH_POINTS points, in JSON too
 
 
 class Ros2Service:
@@ -54,7 +60,7 @@ class Ros2Service:
         self.robots = [keys.chunk(r.strip(), "robot id") for r in args.robots.split(",") if r.strip()]
         self.robot = args.robot or (self.robots[0] if self.robots else "r1")
         self.threshold = args.threshold
-        self.counts = {"plans": 0, "goals": 0, "poses": 0, "maps": 0}  # goals refused: REFUSED[GOAL]
+        self.counts = {"plans": 0, "goals": 0, "poses": 0, "maps": 0, "robot_paths": 0}  # refused: REFUSED[...]
         self.last_error: str | None = None
         self.final_yaw: dict[str, float | None] = {}   # plan job -> the goal's orientation
         self.poses: dict[str, dict] = {}               # robot -> latest pose message
@@ -69,6 +75,9 @@ class Ros2Service:
         self.publish_plan = self.node.publisher(self.topics["plan"], PATH)
         self.publish_map = self.node.publisher(self.topics["map"], GRID, naming.LATCHED)
         self.publish_gain = self.node.publisher(self.topics["gain_map"], GRID, naming.LATCHED)
+        self.robot_plan_topics = robot_plan_topics(self.robots, args.robot_plan_topic, self.ns)
+        self.robot_plans = {r: self.node.publisher(name, PATH)  # declared up front, as a robot's Nav2 stack does
+                            for r, name in self.robot_plan_topics.items()}
         leaf = self.topics["goal"].rsplit("/", 1)[1]
         goal_pattern = f"{self.ns.rstrip('/')}/**/{leaf}"
         self.node.subscription(goal_pattern, POSE, self.on_goal,
@@ -77,7 +86,8 @@ class Ros2Service:
         self.action = PathAction(self.node, self.topics["action"], self.plan_goal, self.cancel_job, frame=args.frame)
         session = self.svc.session
         self.subs = [session.declare_subscriber(keys.job_results(args.scene), guard(self.on_result, "a job result")),
-                     session.declare_subscriber(keys.robot_poses(args.scene), guard(self.on_pose, "a robot pose"))]
+                     session.declare_subscriber(keys.robot_poses(args.scene), guard(self.on_pose, "a robot pose")),
+                     session.declare_subscriber(keys.robot_paths(args.scene), guard(self.on_robot_path, ROBOT_PATH))]
         self.maps = MapFollower(self.svc, on_change=self.on_map)
         threading.Thread(target=self.forward_poses, name="poses", daemon=True).start()
 
@@ -90,7 +100,8 @@ class Ros2Service:
         keys_of = {t: self.node.keys(n, GRID if "map" in t else PATH if t == "plan" else POSE)
                    for t, n in self.topics.items() if t != "action"}
         return {"conventions": [b.conv.name for b in self.node.buses], "namespace": self.ns, "topics": self.topics,
-                "keys": keys_of, "counts": {**self.counts, "goals_refused": REFUSED[GOAL]}, "last_error": self.last_error,
+                "robot_plans": self.robot_plan_topics, "keys": keys_of, "last_error": self.last_error,
+                "counts": {**self.counts, "goals_refused": REFUSED[GOAL], "robot_paths_refused": REFUSED[ROBOT_PATH]},
                 "map_version": self.maps.version if hasattr(self, "maps") else None,
                 "action": self.action.details() if hasattr(self, "action") else None}
 
@@ -111,6 +122,19 @@ class Ros2Service:
         self.publish_plan(encode(convert.path_msg(path, frame=self.args.frame, t=time.time(), final_yaw=final_yaw),
                                  PATH))
         self.counts["plans"] += 1
+
+    def on_robot_path(self, sample) -> None:
+        """A path a robot follows (its drive's first or a replan): on <ns>/<robot>/plan, for the robots of
+        --robots only (a topic per name any client puts would grow without bound); the rest is refused."""
+        robot, _ = keys.parse_robot(self.args.scene, str(sample.key_expr))
+        msg = schemas.robot_path_from_msg(schemas.from_sample(sample, max_bytes=MAX_ROBOT_PATH_BYTES))
+        publish = self.robot_plans.get(robot)
+        if publish is None or msg["robot"] != robot:
+            REFUSED.note(ROBOT_PATH, f"a path of robot {schemas.shown(msg['robot'])} on {schemas.shown(robot)}'s key"
+                         if publish else f"robot {schemas.shown(robot)} is not one of --robots ({','.join(self.robots)})")
+            return
+        publish(encode(convert.path_msg(msg["path"], frame=self.args.frame, t=time.time()), PATH))
+        self.counts["robot_paths"] += 1
 
     def on_map(self, gmap) -> None:
         now = time.time()
@@ -222,6 +246,22 @@ def topics(args, ns: str) -> dict[str, str]:
             "action": naming.resolve(args.action, ns)}
 
 
+def robot_plan_topics(robots, leaf: str, ns: str) -> dict[str, str]:
+    """Each robot's followed-path topic, `<ns>/<robot>/<leaf>` (Nav2's `plan` in a robot's namespace); a robot
+    id that is no ROS name (ids may hold '-' and '.') gets none, with a warning.
+
+    >>> robot_plan_topics(["r1", "r-2"], "plan", "/scott")
+    {'r1': '/scott/r1/plan'}
+    """
+    out = {}
+    for robot in robots:
+        try:
+            out[robot] = naming.resolve(f"{robot}/{leaf}", ns)
+        except InputError as e:
+            log.warning("robot %s's paths are not published on ROS: %s", robot, e.message)
+    return out
+
+
 def convention_names(text: str) -> list[str]:
     """`bridge,rmw_zenoh` -> the conventions, each known and named once.
 
@@ -267,7 +307,7 @@ def main(argv=None) -> int:
                    help="poses forwarded per robot and second at most")
     for flag, default in (("plan-topic", "plan"), ("map-topic", "map"), ("gain-topic", "gain_map"),
                           ("goal-topic", "goal_pose"), ("action", "compute_path_to_pose"), ("pose-topic", "pose"),
-                          ("odom-topic", "odom")):
+                          ("odom-topic", "odom"), ("robot-plan-topic", "plan")):
         p.add_argument(f"--{flag}", default=default, help=f"ROS name, relative to the namespace (default {default})")
     args = p.parse_args(argv)
     try:  # bad flags end here, before any session opens

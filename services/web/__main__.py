@@ -4,14 +4,18 @@ inputs:  dt/<scene>/gainmap                followed (subscription + get): the ma
          dt/<scene>/jobs/*/*               every plan job's parts (progress, request, coarse, focus, path, result)
          dt/<scene>/drives/*/*             every drive job's parts (progress, result: trajectory, experienced gain)
          dt/<scene>/robot/*/pose           every robot's pose
+         dt/<scene>/robot/*/gain           every robot's measurements (the newest drawn as dots)
+         dt/<scene>/robot/*/path           every robot's followed path: a drive's first, then each replan
          liveliness dt/health/**           the services, up and down
          put dt/vlm/config, get at start   the planner's active VLM site; liveliness dt/vlm/sites/*: the live sites
-         HTTP GET /, /events (server-sent events), /api/state, /api/heatmap.png; POST /api/{plan,navigate,cancel,vlm}
+         HTTP GET /, /events (server-sent events), /api/state, /api/heatmap.png, /api/uncertainty;
+         POST /api/{plan,navigate,cancel,vlm}
 outputs: HTTP on --listen (default 127.0.0.1:8088): the page and its event stream (services/web/server.py), to
          requests naming the view's own address only (services/web/hosts.py, --allowed-hosts), on bounded
          connections (services/web/httpd.py, --max-connections)
          the page's actions as the CLI's calls (transport.client.Client): get dt/<scene>/plan,
-         get dt/<scene>/robot/<id>/navigate, get <job key>/cancel, put dt/vlm/config, get dt/<scene>/heatmap
+         get dt/<scene>/robot/<id>/navigate, get <job key>/cancel, put dt/vlm/config, get dt/<scene>/heatmap,
+         get dt/<scene>/gainmap?uncertainty
 Every update reaches the browsers from a Zenoh subscription; nothing polls.  The service keeps the latest
 state of recent jobs and robots (services/web/state.py), so a page opened later shows the present.
 """
@@ -32,11 +36,13 @@ from common.render import LEVEL_RGB, PATH_BGR
 from services._runtime import MapFollower, Service, base_parser, guard
 from services.web.httpd import MAX_CONNECTIONS, WebServer
 from services.web.server import Actions, handler_class, method_catalogue
-from services.web.state import Hub, TwinState
+from services.web.state import MAX_MEASURED, Hub, TwinState
 from transport.client import Client
 from transport.flags import http_url
 
 log = logging.getLogger("scott-dt")
+MAX_BYTES = {"on_gain": 128 << 10, "on_path": 1 << 20}  # a measurements batch (as the gain-map service takes
+# it) and a followed path (MAX_PATH_POINTS points, in JSON too); poses: the wire's bound
 
 
 def listen_address(text: str) -> tuple[str, int]:
@@ -76,6 +82,8 @@ class WebService:
             session.declare_subscriber(f"{keys.jobs(scene)}/*/*", guard(self.on_job, "a job part")),
             session.declare_subscriber(f"{keys.drives(scene)}/*/*", guard(self.on_drive, "a drive part")),
             session.declare_subscriber(keys.robot_poses(scene), guard(self.on_pose, "a robot pose")),
+            session.declare_subscriber(keys.robot_gains(scene), guard(self.on_gain, "a measurements batch")),
+            session.declare_subscriber(keys.robot_paths(scene), guard(self.on_path, "a robot path")),
             session.declare_subscriber(keys.VLM_CONFIG, guard(self.on_vlm_config, "a VLM config")),
             session.liveliness().declare_subscriber(keys.HEALTH_ALL, guard(self.on_health, "a health token"),
                                                     history=True),
@@ -86,10 +94,10 @@ class WebService:
         self.tasks.put(self.fetch_vlm_config)
         self.tasks.put(self.backfill_jobs)
         self.tasks.put(self.backfill_drives)
-        self.httpd = WebServer((host, port), handler_class(self.hub, Actions(self.client, scene, self.hub), {
+        self.httpd = WebServer((host, port), handler_class(self.hub, Actions(self.client, scene, self.hub, self.svc.key), {
             "scene": scene, "read_only": args.read_only, "methods": method_catalogue(),
             "robots": sorted(self.hub.state.robots), "default_method": args.default_method,
-            "path_rgb": [list(c[::-1]) for c in PATH_BGR]}, args.read_only),
+            "path_rgb": [list(c[::-1]) for c in PATH_BGR], "max_measured": MAX_MEASURED}, args.read_only),
             url=args.url, allowed=args.allowed_hosts.split(","), max_connections=args.max_connections)
         self.url = args.url or page_url(host, self.httpd.server_address[1])
         threading.Thread(target=self.httpd.serve_forever, name="http", daemon=True).start()
@@ -120,9 +128,19 @@ class WebService:
             log.warning("ignored %s: %s", sample.key_expr, e.message)
 
     def on_pose(self, sample: zenoh.Sample) -> None:
+        self._robot(sample, "on_pose")
+
+    def on_gain(self, sample: zenoh.Sample) -> None:
+        self._robot(sample, "on_gain")
+
+    def on_path(self, sample: zenoh.Sample) -> None:
+        self._robot(sample, "on_path")
+
+    def _robot(self, sample, method: str) -> None:
         try:
             robot, _ = keys.parse_robot(self.scene, str(sample.key_expr))
-            self.hub.update("on_pose", robot, schemas.from_sample(sample))
+            bound = {"max_bytes": MAX_BYTES[method]} if method in MAX_BYTES else {}
+            self.hub.update(method, robot, schemas.from_sample(sample, **bound))
         except ScottError as e:
             log.warning("ignored %s: %s", sample.key_expr, e.message)
 

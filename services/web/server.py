@@ -5,6 +5,8 @@
                                 health and vlm as the Zenoh messages come
     GET  /api/state             the snapshot as JSON
     GET  /api/heatmap.png       the heatmap service's PNG (`width`, `job=<id>|<id>`), passed through
+    GET  /api/uncertainty       the calibrated map's std per cell (`get dt/<scene>/gainmap?uncertainty`, taken
+                                only signed by the gain-map service), for the page's uncertainty layer
     POST /api/plan              {start: [x, y], goal: [x, y], threshold, method, params}  -> the job handle
     POST /api/navigate          {robot, job, reset, params}                                -> the drive's handle
     POST /api/cancel            {kind: plan|drive, job}                                    -> the job's handle
@@ -27,10 +29,14 @@ import queue
 import urllib.parse
 from pathlib import Path
 
-from common import keys, methods
-from common.errors import InputError, ScottError
+from common import keys, methods, schemas, signing
+from common.errors import InputError, ScottError, Unavailable
 from common.schemas import error, error_from, jsonable
+from common.twin.calibrate import uncertainty_from_msg
+from services._runtime import scene_cells
 from services.web.httpd import BoundedHandler
+from services.web.state import uncertainty_view
+from transport.session import attachment
 
 log = logging.getLogger("scott-dt")
 STATIC = Path(__file__).resolve().parent / "static"
@@ -105,10 +111,11 @@ def point(value, what: str) -> tuple[float, float]:
 
 
 class Actions:
-    """The POSTs, as the client calls the CLI makes (`client` is a transport.client.Client)."""
+    """The POSTs, as the client calls the CLI makes (`client` is a transport.client.Client), and the
+    gets behind the page's images; `service_key`: what the gain-map service signs with (None: unchecked)."""
 
-    def __init__(self, client, scene: str, hub):
-        self.client, self.scene, self.hub = client, scene, hub
+    def __init__(self, client, scene: str, hub, service_key: bytes | None = None):
+        self.client, self.scene, self.hub, self.service_key = client, scene, hub, service_key
 
     def plan(self, body: dict) -> dict:
         threshold = body.get("threshold")
@@ -146,6 +153,25 @@ class Actions:
         allowed = {k: v for k, v in query.items() if k in ("width", "job")}
         return self.client.heatmap(self.scene, **allowed)
 
+    def uncertainty(self) -> dict:
+        """The current map's std (state.uncertainty_view) from the first reply the gain-map service signed;
+        its size bounded by the scene's grid before it is read (as services._runtime.map_from_sample)."""
+        key, cells = keys.gainmap(self.scene), scene_cells(self.scene)
+        max_bytes = 8 * cells + (1 << 16)
+        for reply in self.client.session.get(f"{key}?uncertainty", timeout=self.client.timeout):
+            if reply.err is not None:
+                schemas.from_reply(reply)  # raises the service's error
+            sample = reply.ok
+            schemas.check_size(len(sample.payload), max_bytes, f"an uncertainty reply on {key}")
+            payload = sample.payload.to_bytes()
+            if self.service_key is not None and not signing.verify(self.service_key, str(sample.key_expr), payload,
+                                                                   attachment(sample)):
+                log.warning("ignored an uncertainty reply on %s without the gain-map service's signature", key)
+                continue
+            msg = schemas.decode(payload, str(sample.encoding), max_bytes=max_bytes)
+            return uncertainty_view(uncertainty_from_msg(msg, max_cells=cells))
+        raise Unavailable("unavailable", f"no signed answer on {key}?uncertainty (is the gainmap service up?)")
+
 
 def handler_class(hub, actions: Actions, hello: dict, read_only: bool):
     """The request handler, bound to this service's hub and actions."""
@@ -177,6 +203,8 @@ def handler_class(hub, actions: Actions, hello: dict, read_only: bool):
                 return self.events()
             if url.path == "/api/state":
                 return self.send_json(200, hub.snapshot())
+            if url.path == "/api/uncertainty":
+                return self.run(actions.uncertainty)
             if url.path == "/api/heatmap.png":
                 query = dict(urllib.parse.parse_qsl(url.query))
                 return self.run(lambda: actions.heatmap(query), png=True)

@@ -2,7 +2,9 @@
 
 `TwinState` keeps the latest state of the scene as the Zenoh messages report it: the map, the
 recent plan jobs part by part, the recent drive jobs, each robot's pose and the trajectory of its
-current drive, the services' health and the VLM sites.  Every update returns the events it makes,
+current drive, its newest measurements and the paths of its current drive (the first and each
+replan), the services' health and the VLM sites.  Everything is bounded: jobs, drives, robots,
+trail points, measurements, paths and their points.  Every update returns the events it makes,
 `(name, data)`; `snapshot()` is the whole state, which a browser gets first on connect.  `Hub`
 couples the two to the connected browsers so that none misses an event or sees one twice.
 
@@ -25,12 +27,19 @@ import time
 
 import numpy as np
 
+from common import schemas
 from common.schemas import jsonable
 
 LATE_AFTER_S = 0.5     # after a drive's result, a pose later than this on its clock belongs to that drive
 MAX_TRAIL = 20_000     # trajectory points kept per robot (300 s of simulated time at 10 Hz is 3,000)
 DROP = {"cells", "calls", "estimated"}  # big fields of results the page never draws
 MAX_LISTED = 256       # services, and VLM sites, a page lists: any client can declare tokens, a flood must not grow it
+MAX_ROBOTS = 32        # robots kept: any client can put on dt/<scene>/robot/<id>/..., a flood must not grow it
+MAX_MEASURED = 2000    # measurements drawn per robot, the newest (200 s of simulated time at 10 Hz)
+MAX_PATHS = 8          # paths kept per robot: its current drive's latest (the first, then each replan)
+MAX_DRAWN = 2000       # points of a kept path (a longer one is thinned, its ends kept)
+MAX_REPLANS = 64       # replans a drive's result lists to the page
+RESULT_BULK = ("trajectory", "gain_samples")  # drawn from the robot's entry, not sent with the result
 
 
 def sse(event: str, data) -> bytes:
@@ -62,8 +71,8 @@ def map_view(gmap, palette) -> dict:
 
     >>> from common.gainmap import GainMap
     >>> m = map_view(GainMap(0.5, (0.0, 0.0), np.array([[0.2, np.nan]])), [(0, 0, 0)] * 11)
-    >>> m["nx"], m["ny"], m["levels"], m["extent"]
-    (2, 1, [2, -1], [-0.25, 0.75, -0.25, 0.25])
+    >>> m["nx"], m["ny"], m["levels"], m["extent"], m["calibrated_from"]
+    (2, 1, [2, -1], [-0.25, 0.75, -0.25, 0.25], None)
     """
     ny, nx = gmap.shape
     db = None
@@ -78,7 +87,24 @@ def map_view(gmap, palette) -> dict:
             "origin": [float(v) for v in gmap.origin], "nx": nx, "ny": ny,
             "extent": [round(float(v), 9) for v in gmap.extent], "levels": gmap.level.ravel().tolist(),
             "gain_db": db, "access_points": aps, "normalization": gmap.normalization,
-            "palette": [list(c) for c in palette], "backend": (gmap.source or {}).get("backend")}
+            "palette": [list(c) for c in palette], "backend": (gmap.source or {}).get("backend"),
+            "calibrated_from": (gmap.source or {}).get("calibrated_from")}
+
+
+def uncertainty_view(msg: dict) -> dict:
+    """The calibrated map's posterior std as the page draws it (an uncertainty message's fields,
+    common/twin/calibrate.py): dB per cell, row by row from the bottom like `map_view`'s levels (None at
+    obstacles), and `sigma`, the largest (drawn as "the prior alone").
+
+    >>> v = uncertainty_view({"version": "ab", "std_db": np.array([[0.123, np.nan], [4.0, 2.0]]), "samples": 3})
+    >>> v["std"], v["sigma"], v["samples"]
+    ([0.12, None, 4.0, 2.0], 4.0, 3)
+    """
+    std = np.asarray(msg["std_db"], float)
+    finite = np.isfinite(std)
+    return {"version": msg.get("version"), "samples": msg.get("samples"), "cells": msg.get("cells"),
+            "sigma": float(std[finite].max()) if finite.any() else None,
+            "std": [round(float(v), 2) if ok else None for v, ok in zip(std.ravel(), finite.ravel())]}
 
 
 class TwinState:
@@ -96,7 +122,12 @@ class TwinState:
 
     # -- updates ------------------------------------------------------------
     def on_map(self, view: dict) -> list:
+        """A new map version; one calibrated from no measurement (a reset, a scene update) drops the
+        measurements drawn: the gain-map service dropped them too."""
         self.map = view
+        if not view.get("calibrated_from"):
+            for r in self.robots.values():
+                r["measured"] = []
         return [("map", view)]
 
     def on_job(self, job: str, part: str, msg: dict) -> list:
@@ -116,8 +147,8 @@ class TwinState:
         result = (msg.get("result") or {}) if part == "result" else {}
         events = []
         robot = result.get("robot_id") or drive.get("robot")
-        if robot and result:
-            r = self.robots.setdefault(robot, _robot())
+        r = self._entry(robot) if robot and result else None
+        if r is not None:
             traj = result.get("trajectory") or []
             if traj:  # the executed trajectory as the simulator recorded it replaces what the poses drew
                 gains = _gains_at(traj, result.get("gain_samples") or [])
@@ -133,7 +164,7 @@ class TwinState:
             events.append(("robot", {"robot": robot, **r}))
         drive["robot"] = robot
         if result:
-            msg = {**msg, "result": {k: v for k, v in result.items() if k not in ("trajectory", "gain_samples")}}
+            msg = {**msg, "result": _slim_result(result)}
         drive[part] = slim(msg)
         self.counts["drive"] += 1
         return [("drive", {"job": job, "robot": robot, "part": part, "msg": drive[part]})] + events
@@ -142,7 +173,9 @@ class TwinState:
         """A pose; one whose simulated time goes back starts a new drive's trajectory (each drive's clock
         starts at 0).  Poses and results travel on different keys, so a pose of a drive whose result
         came first may still arrive: its trajectory is drawn already, and the pose is left out."""
-        r = self.robots.setdefault(robot, _robot())
+        r = self._entry(robot)
+        if r is None:
+            return []
         pose = {k: msg.get(k) for k in ("t", "x", "y", "yaw", "gain", "speed")}
         t, ended = pose["t"] or 0.0, (r["drive"] or {}).get("t_end")
         if ended is not None and LATE_AFTER_S < t <= ended + 1e-9:
@@ -155,6 +188,50 @@ class TwinState:
         del r["trail"][:-MAX_TRAIL]
         self.counts["pose"] += 1
         return [("pose", {"robot": robot, "pose": pose, "new": new})]
+
+    def on_gain(self, robot: str, msg: dict) -> list:
+        """A robot's measurements batch (schemas.measurements_msg, checked): its samples [x, y, gain_db],
+        the newest MAX_MEASURED per robot kept.
+
+        >>> st = TwinState("lab", robots=["r1"])
+        >>> st.on_gain("r1", schemas.measurements_msg("r1", "d1", [0, 0.1], [1, 1.04], [2, 2], [-60.04, -61]))
+        [('gain', {'robot': 'r1', 'samples': [[1.0, 2.0, -60.0], [1.04, 2.0, -61.0]]})]
+        """
+        m = schemas.measurements_from_msg(msg)
+        r = self._entry(robot)
+        if r is None:
+            return []
+        samples = [[round(float(x), 3), round(float(y), 3), round(float(g), 1)]
+                   for x, y, g in zip(m.x[-MAX_MEASURED:], m.y[-MAX_MEASURED:], m.gain_db[-MAX_MEASURED:])]
+        r["measured"].extend(samples)
+        del r["measured"][:-MAX_MEASURED]
+        self.counts["gain"] += 1
+        return [("gain", {"robot": robot, "samples": samples})]
+
+    def on_path(self, robot: str, msg: dict) -> list:
+        """A path a robot follows (schemas.robot_path_msg, checked): a drive's first starts the robot's list
+        again, each replan joins it; the latest MAX_PATHS kept, each of at most MAX_DRAWN points.
+
+        >>> st = TwinState("lab", robots=["r1"])
+        >>> _ = st.on_path("r1", schemas.robot_path_msg("r1", "d1", 0.0, "start", [[0, 0], [1, 0]]))
+        >>> ev = st.on_path("r1", schemas.robot_path_msg("r1", "d1", 4.2, "map_changed", [[0.4, 0], [1, 0.2]],
+        ...                                             replan=1, surplus=-0.3))
+        >>> ev[0][1]["new"], [(p["why"], p["t"], p["surplus"]) for p in st.robots["r1"]["paths"]]
+        (False, [('start', 0.0, 0.0), ('map_changed', 4.2, -0.3)])
+        """
+        entry = schemas.robot_path_from_msg(msg)
+        r = self._entry(robot)
+        if r is None:
+            return []
+        entry["path"] = _thinned(entry["path"], MAX_DRAWN)
+        paths = r["paths"]
+        new = not paths or paths[-1]["drive"] != entry["drive"] or entry["why"] == "start"
+        if new:
+            paths.clear()
+        paths.append(entry)
+        del paths[:-MAX_PATHS]
+        self.counts["path"] += 1
+        return [("path", {"robot": robot, "path": entry, "new": new})]
 
     def on_health(self, service: str, instance: str, alive: bool, now: float | None = None) -> list:
         """A service instance's token came or went.  Beyond MAX_LISTED instances the oldest gone one makes
@@ -205,9 +282,47 @@ class TwinState:
     def job_ids(self) -> list[str]:
         return list(self.jobs)
 
+    def _entry(self, robot: str) -> dict | None:
+        """The robot's entry, made on first news of it; None (counted `unlisted`) beyond MAX_ROBOTS."""
+        if robot not in self.robots:
+            if len(self.robots) >= MAX_ROBOTS:
+                self.counts["unlisted"] += 1
+                return None
+            self.robots[robot] = _robot()
+        return self.robots[robot]
+
 
 def _robot() -> dict:
-    return {"pose": None, "trail": [], "drive": None}
+    return {"pose": None, "trail": [], "drive": None, "measured": [], "paths": []}
+
+
+def _slim_result(result: dict) -> dict:
+    """A drive's result as the page lists it: no trajectory, gain samples or measurement columns (the
+    robot's entry draws them), the latest MAX_REPLANS replans without their paths.
+
+    >>> _slim_result({"reached": True, "trajectory": [[0, 0, 0, 0]], "measurements": {"count": 2, "t": [0, 1]},
+    ...               "replans": [{"t": 1.0, "why": "shortfall", "path": [[0, 0]]}]})
+    {'reached': True, 'measurements': {'count': 2}, 'replans': [{'t': 1.0, 'why': 'shortfall'}]}
+    """
+    out = {k: v for k, v in result.items() if k not in RESULT_BULK}
+    if isinstance(out.get("measurements"), dict):
+        out["measurements"] = {k: v for k, v in out["measurements"].items() if k not in ("t", "x", "y", "gain_db")}
+    if isinstance(out.get("replans"), list):
+        out["replans"] = [{k: v for k, v in p.items() if k != "path"} if isinstance(p, dict) else p
+                          for p in out["replans"][-MAX_REPLANS:]]
+    return out
+
+
+def _thinned(path: list, most: int) -> list:
+    """At most `most` points of a path, evenly spaced, its first and last kept.
+
+    >>> _thinned([[k, 0] for k in range(10)], 4)
+    [[0, 0], [3, 0], [6, 0], [9, 0]]
+    """
+    if len(path) <= most:
+        return path
+    step = (len(path) - 1) / (most - 1)
+    return [path[round(k * step)] for k in range(most)]
 
 
 def _upsert(store: collections.OrderedDict, key: str, keep: int, empty: dict) -> dict:

@@ -271,3 +271,27 @@ def test_an_over_large_request_is_refused_too_large_and_the_service_goes_on(clie
         schemas.from_reply(replies[0])
     assert e.value.code == "too_large" and f"a request to {ACTION_NAMES['send_goal']} of " in e.value.message
     assert cancel_unknown_goal(client, convention.service_key) == nav2.CANCEL_UNKNOWN_GOAL
+
+
+def test_each_path_a_robot_follows_comes_out_on_its_plan_topic_in_both_conventions(client):
+    """A drive's first path and a replan, as the robot service puts them, on /scott/r1/plan (Nav2's per-robot
+    `plan`); a path on a robot the service does not drive is not published."""
+    topic = "/scott/r1/plan"
+    subs = [Collector(client.session, BRIDGE.topic_key(topic, "nav_msgs/msg/Path")),
+            Collector(client.session, RMW.topic_key(topic, "nav_msgs/msg/Path"))]
+    stray = Collector(client.session, "scott/ghost/plan")
+    time.sleep(0.5)
+    first = schemas.robot_path_msg("r1", "e2e", 0.0, "start", [[-2.475, -1.0], [-2.365, -1.0], [-2.255, -1.0]])
+    replan = schemas.robot_path_msg("r1", "e2e", 4.0, "map_changed", [[-2.365, -1.0], [-2.365, -0.89]], replan=1,
+                                    surplus=-0.2)
+    for key, msg in ((keys.robot("lab", "r1", "path"), first), (keys.robot("lab", "ghost", "path"), first),
+                     (keys.robot("lab", "r1", "path"), replan)):
+        client.session.put(key, schemas.encode(msg), encoding=schemas.MSGPACK)
+    for c in subs:
+        assert c.wait(lambda s: _path(s) == replan["path"]), "the replanned path was not published"
+        assert [_path(s) for s in c.samples][-2:] == [first["path"], replan["path"]]
+        c.close()
+    assert stray.samples == []
+    stray.close()
+    health = client.get_one(keys.health("ros2", "ros2-1"))["details"]
+    assert health["robot_plans"]["r1"] == topic and health["counts"]["robot_paths"] >= 2

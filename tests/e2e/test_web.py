@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import pytest
 
-from common import keys
+from common import keys, schemas
 from common.scenarios import PAPER_SCENARIOS
 from deploy.launcher import free_port
 from tests.e2e.conftest import ROOT, cli, wait_for
@@ -208,7 +208,8 @@ def test_scott_from_the_form_shows_its_coarse_path_focus_areas_and_explanations(
     assert int(job_row(page, job)["focusAreas"]) == len(areas)
     shown = rows(page, "#focus-areas li")
     assert [int(a["area"]) for a in shown] == [a["index"] for a in areas]
-    assert all(a["explanation"] in s["text"] for a, s in zip(areas, shown))
+    words = lambda text: " ".join(text.split())  # noqa: E731  (HTML shows a run of white space as one space)
+    assert all(words(a["explanation"]) in words(s["text"]) for a, s in zip(areas, shown)), (areas, shown)
     strategy = page.execute_script("return document.querySelector('#explanations .strategy').innerText")
     assert strategy == r["scott"]["coarse"]["strategy"].strip()
     img = screenshot(page, "scott")
@@ -303,6 +304,98 @@ def test_scott_dt_view_prints_the_systems_page(system):
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[0] == system.web_url
     assert urllib.request.urlopen(system.web_url, timeout=5).status == 200
+
+
+def count_pixels(b, rgb) -> int:
+    """Canvas pixels of exactly that colour."""
+    return b.execute_script("""
+        const c = document.getElementById('map'), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data, [r, g, b] = arguments[0];
+        let n = 0;
+        for (let k = 0; k < d.length; k += 4) if (d[k] === r && d[k + 1] === g && d[k + 2] === b) n++;
+        return n;""", rgb)
+
+
+def canvas_pixel(b, x, y):
+    """The canvas's colour at map point (x, y) (device pixels)."""
+    return b.execute_script("""
+        const c = document.getElementById('map'), s = c.width / c.clientWidth, [u, v] = twin.frame.px(arguments[0], arguments[1]);
+        return [...c.getContext('2d').getImageData(Math.round(u * s), Math.round(v * s), 1, 1).data].slice(0, 3);""", x, y)
+
+
+def test_measurements_the_calibrated_map_its_uncertainty_and_each_replan_live(system, page, client, tmp_path):
+    """A batch of measurements and two followed paths of r2, put as the robot service puts them: the page draws the
+    dots in their gain's colour, the map calibrated from them, its std on the toggle, the paths and their list."""
+    # ten free cells in a row, away from everything drawn so far (paths, r1's trail, the form's pins)
+    (x0, y), r = page.execute_script("""
+        const m = twin.state.map, drawn = [...(twin.state.robots.r1 || { trail: [] }).trail];
+        for (const id of twin.jobs.keys()) drawn.push(...(twin.view(id).path || []));
+        for (const n of ["start", "goal"]) if (twin.formPoint(n)) drawn.push(twin.formPoint(n));
+        const free = (i, j) => i >= 0 && j >= 0 && i < m.nx && j < m.ny && m.levels[j * m.nx + i] >= 0;
+        const far = (x, y) => drawn.every((q) => Math.hypot(x - q[0], y - q[1]) > 0.6);
+        for (let j = 2; j < m.ny - 2; j++) for (let i = 2; i < m.nx - 12; i++) {
+          let ok = true;
+          for (let k = -1; k <= 11 && ok; k++) for (const d of [-1, 0, 1]) ok = ok && free(i + k, j + d) &&
+            far(m.origin[0] + (i + k) * m.resolution, m.origin[1] + (j + d) * m.resolution);
+          if (ok) return [[m.origin[0] + i * m.resolution, m.origin[1] + j * m.resolution], m.resolution];
+        }
+        return [[null, null], null];""")
+    assert x0 is not None, "a free stretch of the map away from the paths"
+    xs = [round(x0 + r * k / 5, 4) for k in range(51)]  # five samples a cell
+    batch = schemas.measurements_msg("r2", "e2e", [0.1 * k for k in range(51)], xs, [y] * 51, [-50.0] * 51)
+    client.session.put(keys.robot("lab", "r2", "gain"), schemas.encode(batch), encoding=schemas.MSGPACK)
+    until(page, "return (twin.state.robots.r2 || {}).measured && twin.state.robots.r2.measured.length === 51", 10,
+          "the 51 measurements")
+    until(page, "return document.querySelector('#map-source').dataset.calibratedFrom === '51'", 20,
+          "the map calibrated from them")
+    assert "calibrated from 51 measurements" in page.execute_script("return document.querySelector('#map-source').innerText")
+    colour = page.execute_script("""
+        const m = twin.state.map, n = m.normalization;
+        return m.palette[Math.max(0, Math.min(10, Math.round(10 * (-50 - n.db_min) / (n.db_max - n.db_min))))];""")
+    assert canvas_pixel(page, xs[-1], y) == colour  # the newest dot, in the colour of -50 dB on the map's scale
+    screenshot(page, "measurements")
+    # the uncertainty layer: well known where measured, the prior's std (level 0) over most of the map
+    red = page.execute_script("return twin.state.map.palette[0]")
+    before = count_pixels(page, red)
+    page.execute_script("document.querySelector('#layer-measurements').click(); "
+                        "document.querySelector('#layer-uncertainty').click()")
+    until(page, "return twin.uncertainty && twin.uncertainty.version === twin.state.map.version", 10, "the std")
+    std, known = page.execute_script("""
+        const m = twin.state.map, u = twin.uncertainty;
+        const n = Math.round((arguments[1] - m.origin[1]) / m.resolution) * m.nx + Math.round((arguments[0] - m.origin[0]) / m.resolution);
+        return [u.std[n], m.palette[Math.round(10 * (1 - Math.min(1, u.std[n] / u.sigma)))]];""", xs[25], y)
+    until(page, "return document.querySelector('#uncertainty-info').innerText.includes('samples')", 5, "the std's range")
+    assert std < 1.0 and canvas_pixel(page, xs[25], y) == known
+    after = count_pixels(page, red)
+    print(f"pixels in the colour of the prior's std: {before} with the gain drawn, {after} with the std")
+    assert after > 5 * before + 10_000
+    screenshot(page, "uncertainty")
+    page.execute_script("document.querySelector('#layer-measurements').click(); "
+                        "document.querySelector('#layer-uncertainty').click()")
+    # each path r2 follows: the current one bold and white, the list with why and the surplus
+    other = client.plan("lab", PAPER_SCENARIOS["path2"].start, PAPER_SCENARIOS["path2"].goal, 0.0, "astar")
+    route = other["result"]["path"]
+    first = schemas.robot_path_msg("r2", "e2e", 0.0, "start", route)
+    replan = schemas.robot_path_msg("r2", "e2e", 3.5, "map_changed", route[len(route) // 3:], replan=1, surplus=-0.25,
+                                    map_version="abc")
+    for msg in (first, replan):
+        client.session.put(keys.robot("lab", "r2", "path"), schemas.encode(msg), encoding=schemas.MSGPACK)
+    until(page, "return document.querySelectorAll('#replans li[data-robot=r2]').length === 2", 10, "both paths listed")
+    listed = rows(page, "#replans li[data-robot=r2]")
+    assert [(r["replan"], r["why"]) for r in listed] == [("0", "start"), ("1", "map_changed")]
+    assert "surplus -0.25" in listed[1]["text"] and "map abc" in listed[1]["text"]
+    x, y = page.execute_script("""
+        const far = (p, pts) => pts.every((q) => Math.hypot(p[0] - q[0], p[1] - q[1]) > 0.3);
+        const r1 = twin.state.robots.r1 || { trail: [] }, r2 = twin.state.robots.r2, cur = r2.paths[r2.paths.length - 1].path;
+        return cur.slice(1, -1).find((p) => far(p, r1.trail) && far(p, r2.measured) && far(p, [twin.formPoint('start'), twin.formPoint('goal')].filter(Boolean)));""")
+    assert canvas_pixel(page, x, y) == [255, 255, 255]
+    screenshot(page, "replans")
+    png = tmp_path / "std.png"
+    done = cli(system, "map", "uncertainty", "--out", str(png))
+    assert done.returncode == 0 and "calibrated from 51 measurements" in done.stderr + done.stdout and png.exists()
+    done = cli(system, "map", "reset")  # the twin forgets them: the prior again, and no dots
+    assert done.returncode == 0, done.stderr
+    until(page, "return document.querySelector('#map-source').dataset.calibratedFrom === '0' && "
+          "twin.state.robots.r2.measured.length === 0", 10, "the prior again")
 
 
 def test_the_page_raised_no_script_error(page):

@@ -19,6 +19,7 @@ const FINAL = ["done", "failed", "cancelled"];
 const T = {
   hello: null, state: { map: null, robots: {}, vlm: {} }, jobs: new Map(), drives: new Map(),
   services: new Map(), methods: {}, selected: null, frame: null,
+  layers: { measurements: true, uncertainty: false }, uncertainty: null,  // the std the uncertainty layer draws
   stats: { count: {}, since: performance.now() }, dirty: new Set(),
   // what the canvas draws of a job, read from its parts: the path, SCoTT's coarse path and focus areas
   view(id) {
@@ -51,7 +52,7 @@ function connect() {
   T.source = new EventSource("events");
   T.source.onopen = () => setConn("live", "live");
   T.source.onerror = () => setConn("down", "reconnecting…");
-  on("hello", (d) => { T.hello = d; setupForms(); });
+  on("hello", (d) => { T.hello = d; setupLayers(); setupForms(); });
   on("snapshot", (s) => {
     T.state = { map: s.map, robots: s.robots || {}, vlm: s.vlm || {} };
     T.jobs = new Map(s.jobs); T.drives = new Map(s.drives);
@@ -59,7 +60,12 @@ function connect() {
     if (!T.jobs.has(T.selected)) T.selected = s.jobs.length ? s.jobs[s.jobs.length - 1][0] : null;  // the latest
     mark("map", "jobs", "robots", "services", "vlm");
   });
-  on("map", (m) => { T.state.map = m; mark("map"); });
+  on("map", (m) => {
+    T.state.map = m;
+    if (!m.calibrated_from) for (const r of Object.values(T.state.robots)) r.measured = [];  // reset: dropped
+    if (T.layers.uncertainty) fetchUncertainty();
+    mark("map", "robots");
+  });
   on("job", (d) => {
     if (!T.jobs.has(d.job)) T.jobs.set(d.job, {});
     T.jobs.get(d.job)[d.part] = d.msg; mark("jobs");
@@ -73,14 +79,28 @@ function connect() {
     mark("jobs", "robots");
   });
   on("pose", (d) => {
-    const r = T.state.robots[d.robot] || (T.state.robots[d.robot] = { pose: null, trail: [], drive: null });
+    const r = robotOf(d.robot);
     if (d.new) { r.trail = []; r.drive = null; }
     r.pose = d.pose; r.trail.push([d.pose.x, d.pose.y, d.pose.gain]);
     mark("robots");
   });
   on("robot", (d) => { T.state.robots[d.robot] = d; mark("robots"); });
+  on("gain", (d) => {  // a measurements batch: [x, y, dB] samples, the newest max_measured kept
+    const r = robotOf(d.robot);
+    r.measured.push(...d.samples); r.measured.splice(0, r.measured.length - T.hello.max_measured);
+    mark("robots");
+  });
+  on("path", (d) => {  // the path a robot follows: a drive's first, then each replan
+    const r = robotOf(d.robot);
+    if (d.new) r.paths = [];
+    r.paths.push(d.path); r.paths.splice(0, r.paths.length - 8);
+    mark("robots");
+  });
   on("health", (d) => { T.services.set(d.instance, d); mark("services"); });
   on("vlm", (d) => { T.state.vlm = d; mark("vlm"); });
+}
+function robotOf(id) {
+  return T.state.robots[id] || (T.state.robots[id] = { pose: null, trail: [], drive: null, measured: [], paths: [] });
 }
 function setConn(state, text) { const c = $("#conn"); c.dataset.state = state; c.textContent = text; }
 
@@ -96,7 +116,7 @@ function render() {
   T.frame = Draw.all($("#map"), T);
   if (d.has("map")) renderMapInfo();
   if (d.has("jobs")) { renderJobs(); renderExplanations(); renderDriveJobs(); }
-  if (d.has("robots") || d.has("jobs")) renderRobots();
+  if (d.has("robots") || d.has("jobs")) { renderRobots(); renderReplans(); }
   if (d.has("services")) renderServices();
   if (d.has("vlm")) renderVlm();
 }
@@ -107,6 +127,45 @@ function renderMapInfo() {
   $("#scene").textContent = T.hello ? `· ${T.hello.scene}` : "";
   $("#map-info").textContent = m ? `map ${m.name} ${m.version} · ${m.nx}×${m.ny} waypoints at ${m.resolution} m` +
     (m.backend ? ` · ${m.backend}` : "") : "no gain map yet";
+  const src = $("#map-source");
+  src.dataset.calibratedFrom = m && m.calibrated_from ? m.calibrated_from : 0;
+  src.textContent = !m ? "" : m.calibrated_from ? `calibrated from ${m.calibrated_from.toLocaleString("en")} measurements`
+    : "the prior (no measurements yet)";
+  const u = T.uncertainty;
+  const known = u ? u.std.filter((v) => v !== null) : [];
+  $("#uncertainty-info").textContent = T.layers.uncertainty && u ?
+    `std ${num(Math.min(...known), 1)}–${num(u.sigma, 1)} dB · ${u.samples} samples in ${u.cells} cells` : "";
+}
+
+// the uncertainty layer: the current map's std, fetched when the layer is on and at each new map version
+async function fetchUncertainty() {
+  let r, msg;
+  try { r = await fetch("api/uncertainty"); msg = await r.json(); } catch (e) { showError(`uncertainty: ${e}`, "network"); return; }
+  if (!r.ok) { showError(`uncertainty: ${msg.message}`, msg.error); return; }
+  T.uncertainty = msg; mark("map");
+}
+
+function setupLayers() {
+  for (const name of Object.keys(T.layers)) {
+    const box = $(`#layer-${name}`);
+    box.checked = T.layers[name];
+    box.onchange = () => {
+      T.layers[name] = box.checked;
+      if (name === "uncertainty" && box.checked) fetchUncertainty();
+      mark("map");
+    };
+  }
+}
+
+function renderReplans() {
+  const rows = [];
+  for (const [id, r] of Object.entries(T.state.robots || {}).sort()) {
+    (r.paths || []).forEach((p, k) => rows.push(h("li", { "data-robot": id, "data-replan": p.replan, "data-why": p.why,
+      "data-points": p.path.length, class: k === r.paths.length - 1 ? "current" : "" },
+      h("b", { text: `${id} #${p.replan}` }), ` t ${num(p.t, 1)} s · ${p.why.replace("_", " ")} · surplus ${num(p.surplus, 2)}` +
+        ` · ${p.path.length} points` + (p.map_version ? ` · map ${p.map_version}` : ""))));
+  }
+  $("#replans").replaceChildren(...(rows.length ? rows : [h("li", { class: "muted", text: "no path followed yet" })]));
 }
 
 function renderServices() {
@@ -162,7 +221,8 @@ function renderJobs() {
       h("progress", { max: 1, value: prog.fraction || 0 }),
       res && res.error ? h("div", { class: "err", text: res.error.message }) :
         h("div", { class: r ? (r.reached ? "ok" : "warn") : "muted", text: r ? `${r.reached ? "reached the goal" : r.message || "did not arrive"}` +
-          ` · experienced gain ${num(r.experienced_gain)} (planned ${num(r.planned_gain)}) · ${num(r.driven_length, 2)} m in ${num(r.sim_time_s, 1)} s`
+          ` · experienced gain ${num(r.experienced_gain)} (planned ${num(r.planned_gain)}) · ${num(r.driven_length, 2)} m in ${num(r.sim_time_s, 1)} s` +
+          (r.measurements ? ` · ${r.measurements.count} measurements` : "") + (r.replans ? ` · ${r.replans.length} replan(s)` : "")
           : prog.message || "" }));
   });
   $("#jobs").replaceChildren(...drives, ...items);

@@ -1,6 +1,9 @@
-// The canvas: the gain map in metres (cells in the heatmap's 11 colours, obstacles white), a metric grid,
-// the dB colour bar, the access points, every job's path, the selected SCoTT job's coarse path and focus
-// areas, the robots with their executed trajectories, and the form's start and goal.  Drawing only.
+// The canvas: the gain map in metres (cells in the heatmap's 11 colours, obstacles white) or, with the
+// uncertainty layer, its posterior std (blue: pinned down by measurements, red: the prior alone, as
+// common/twin/figure.py draws it), a metric grid, the colour bar, the access points, every job's path, the
+// selected SCoTT job's coarse path and focus areas, the robots' measurements (dots in the gain's colour),
+// the paths they follow (the current one bold, earlier replans fainter), their executed trajectories, and
+// the form's start and goal.  Drawing only.
 "use strict";
 
 const Draw = (() => {
@@ -17,20 +20,29 @@ const Draw = (() => {
     return f;
   }
 
-  function cellImage(map) {
-    if (cellsVersion === map.version) return cells;
+  // a cell's palette level: the map's gain, or with `unc` how well it is known, 10 (std 0) .. 0 (std sigma)
+  function level(map, unc, n) {
+    if (!unc) return map.levels[n];
+    const s = unc.std[n];
+    return s === null || map.levels[n] < 0 ? -1 : Math.round(10 * (1 - Math.min(1, s / (unc.sigma || 1))));
+  }
+
+  function cellImage(map, unc) {
+    const version = unc && unc.std.length === map.nx * map.ny ? `${map.version} std ${unc.version}` : map.version;
+    if (cellsVersion === version) return cells;
+    if (version === map.version) unc = null;
     const c = document.createElement("canvas");
     c.width = map.nx; c.height = map.ny;
     const g = c.getContext("2d"), img = g.createImageData(map.nx, map.ny);
     for (let j = 0; j < map.ny; j++) {
       for (let i = 0; i < map.nx; i++) {
-        const lv = map.levels[j * map.nx + i], k = 4 * ((map.ny - 1 - j) * map.nx + i);  // row 0 is the top
+        const lv = level(map, unc, j * map.nx + i), k = 4 * ((map.ny - 1 - j) * map.nx + i);  // row 0 is the top
         const rgb = lv < 0 ? [255, 255, 255] : map.palette[lv];
         img.data[k] = rgb[0]; img.data[k + 1] = rgb[1]; img.data[k + 2] = rgb[2]; img.data[k + 3] = 255;
       }
     }
     g.putImageData(img, 0, 0);
-    cells = c; cellsVersion = map.version;
+    cells = c; cellsVersion = version;
     return c;
   }
 
@@ -57,16 +69,17 @@ const Draw = (() => {
     g.strokeStyle = "#333"; g.strokeRect(f.left, f.top, f.pw, f.ph);
   }
 
-  function colourBar(g, f, map) {
+  function colourBar(g, f, map, unc) {
     const n = map.palette.length, x = f.left + f.pw + 26, bw = 18, bh = Math.min(f.ph, 360) / n;
     const norm = map.normalization || {}, top = f.top + 18;
     g.font = "11px sans-serif"; g.fillStyle = "#222"; g.textAlign = "left"; g.textBaseline = "middle";
-    g.fillText(norm.db_min != null ? "g   path gain" : "gain g", x - 14, f.top + 4);
+    g.fillText(unc ? "std (dB)" : norm.db_min != null ? "g   path gain" : "gain g", x - 14, f.top + 4);
     for (let k = 0; k < n; k++) {
       const y = top + (n - 1 - k) * bh;
       g.fillStyle = rgb(map.palette[k]); g.fillRect(x, y, bw, bh);
-      g.fillStyle = "#222"; g.textAlign = "right"; g.fillText((k / 10).toFixed(1), x - 3, y + bh / 2);
-      if (norm.db_min != null) {
+      g.fillStyle = "#222"; g.textAlign = "right";
+      g.fillText(unc ? ((unc.sigma || 1) * (1 - k / 10)).toFixed(1) : (k / 10).toFixed(1), x - 3, y + bh / 2);
+      if (norm.db_min != null && !unc) {
         const db = norm.db_min + (k / (n - 1)) * (norm.db_max - norm.db_min);
         g.textAlign = "left"; g.fillText(`${db.toFixed(1)} dB`, x + bw + 4, y + bh / 2);
       }
@@ -125,6 +138,27 @@ const Draw = (() => {
     }
   }
 
+  // measurements as dots in the colour of their gain on the map's scale (the prior's normalization)
+  function measured(g, f, pts, map) {
+    const norm = map.normalization || {}, span = (norm.db_max - norm.db_min) || 1, rad = Math.max(2, 0.04 * f.s);
+    if (norm.db_min == null) return;
+    g.lineWidth = 1; g.strokeStyle = "rgba(0,0,0,0.8)";
+    for (const [x, y, db] of pts) {
+      const [u, v] = f.px(x, y), lv = Math.max(0, Math.min(10, Math.round(10 * (db - norm.db_min) / span)));
+      g.beginPath(); g.arc(u, v, rad, 0, 2 * Math.PI); g.fillStyle = rgb(map.palette[lv]); g.fill(); g.stroke();
+    }
+  }
+
+  // the paths a robot followed in its current drive: the latest bold, earlier ones fainter the older they are
+  function followed(g, f, paths) {
+    paths.forEach((p, k) => {
+      const age = paths.length - 1 - k;
+      if (age) { line(g, f, p.path, `rgba(0,0,0,${Math.max(0.15, 0.55 - 0.1 * age)})`, 2, [5, 4]); return; }
+      line(g, f, p.path, "rgba(0,0,0,0.9)", 6);
+      line(g, f, p.path, "#ffffff", 3);
+    });
+  }
+
   function robot(g, f, id, r) {
     if (!r.pose) return;
     const [u, v] = f.px(r.pose.x, r.pose.y), rad = Math.max(6, 0.12 * f.s), yaw = r.pose.yaw || 0;
@@ -148,8 +182,9 @@ const Draw = (() => {
     if (!map) { g.fillStyle = "#555"; g.font = "16px sans-serif"; g.fillText("waiting for the gain map…", 40, 40); return null; }
     const f = frame(canvas, map);
     g.imageSmoothingEnabled = false;
-    g.drawImage(cellImage(map), f.left, f.top, f.pw, f.ph);
-    grid(g, f); colourBar(g, f, map);
+    const unc = T.layers.uncertainty && T.uncertainty && T.uncertainty.std.length === map.nx * map.ny ? T.uncertainty : null;
+    g.drawImage(cellImage(map, unc), f.left, f.top, f.pw, f.ph);
+    grid(g, f); colourBar(g, f, map, unc);
     g.save(); g.beginPath(); g.rect(f.left, f.top, f.pw, f.ph); g.clip();  // overlays stay on the map
     accessPoints(g, f, map);
     const colours = T.hello ? T.hello.path_rgb : [[255, 0, 255]];
@@ -173,7 +208,9 @@ const Draw = (() => {
       if (v.start) pin(g, f, v.start, "S", "#2e7d32");
       if (v.goal) pin(g, f, v.goal, "G", "#c62828");
     }
+    for (const r of Object.values(T.state.robots || {})) followed(g, f, r.paths || []);
     for (const [id, r] of Object.entries(T.state.robots || {})) trail(g, f, r.trail || [], map.palette);
+    for (const r of Object.values(T.state.robots || {})) if (T.layers.measurements) measured(g, f, r.measured || [], map);
     for (const [id, r] of Object.entries(T.state.robots || {})) robot(g, f, id, r);
     g.restore();
     for (const [name, label, colour] of [["start", "S", "#43a047"], ["goal", "G", "#e53935"]]) {
