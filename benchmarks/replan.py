@@ -28,6 +28,8 @@ import statistics
 import time
 from pathlib import Path
 
+import cv2
+
 from client.zenoh_client import Client
 from common import keys, schemas
 from common.dtmap import default_gainmap
@@ -127,7 +129,6 @@ def main(argv=None) -> None:
                         cal = schemas.gainmap_from_msg(c.get_one(keys.gainmap(SCENE)))
                         image = figure(prior, cal, rows[v][-1]["drive"], route,
                                        f"path1, ap{ap} off at 1/3, seed 0, replanning on the calibrated map")
-                        import cv2
                         cv2.imwrite(str(args.out.with_suffix(".png")), image[..., ::-1])
                 write(args, rows, feasible, notes, sc, ap, t0)
 
@@ -137,8 +138,9 @@ def write(args, rows, feasible, notes, sc, ap, t0) -> None:
              f"`python -m benchmarks.replan --seeds {args.seeds}`{'' if args.realtime else ' --no-realtime'}, "
              f"{time.strftime('%Y-%m-%d %H:%M')}, {time.time() - t0:.0f} s.  path1 (G = {sc.threshold:g}) in "
              f"{SCENE}, DP-WA*'s route on the prior, ap{ap} (its serving access point) off at 1/3 of the planned "
-             "drive; truth: 4 dB shadowing (L = 1 m), 1 dB noise, seed = the row's.  Drives paced to the wall "
-             "clock." if args.realtime else "Drives not paced: sim time runs faster than wall time.", "",
+             "drive; truth: 4 dB shadowing (L = 1 m), 1 dB noise, seed = the row's.  "
+             + ("Drives paced to the wall clock." if args.realtime else
+                "Drives not paced: sim time runs faster than wall time."), "",
              *table(rows, feasible, sc.threshold), "",
              "Feasible after the failure (DP-WA* on the truth from the robot's waypoint with the measured surplus): "
              + ", ".join(f"seed {s}: {'yes' if f else 'no'} (S = {notes[s]['surplus']:+.1f})"

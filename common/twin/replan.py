@@ -59,6 +59,9 @@ class ReplanParams(Params):
     on_map_change: bool = param(True, "replan when a new map version breaks the plan's promise")
     min_interval_s: float = param(2.0, "simulated time between replans", lo=0.0, hi=3600.0, unit="s")
     max_replans: int = param(8, "replans in one drive at most", lo=0, hi=64)
+    time_limit: float = param(3.0, "a new plan's budget (DP-WA*'s time_limit): the robot drives on meanwhile, "
+                              "so a path found within it is taken even when not yet proven optimal",
+                              lo=0.0, lo_open=True, hi=120.0, unit="s")
 
     @classmethod
     def where(cls, name: str) -> str:

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from common import keys, schemas
+from common import keys, methods, schemas
 from common.errors import InputError, ScottError
 from common.robot.result import nearest_free
 from common.twin.replan import (ReplanParams, from_nearest, passed, promise_broken, rest_of_path, shortfall,
@@ -77,7 +77,7 @@ class Replanner:
             return
         record = {"t": round(float(t[-1]), 4), "why": why, "map_version": gmap.version, "surplus": S,
                   "from": [round(v, 5) for v in self.world.gmap.point(*here)], "waypoints": len(trip),
-                  "plan_s": None, "adopted_t": None, "path": None, "job": None}
+                  "plan_s": None, "adopted_t": None, "path": None, "job": None, "optimal": None}
         with self.lock:
             self.busy, self.last_t = True, m.t
             self.records.append(record)
@@ -87,10 +87,14 @@ class Replanner:
     def _replan(self, record: dict, gmap) -> None:
         t0 = time.perf_counter()
         try:
+            spec = methods.method(self.params.method)  # a method with a budget (DP-WA*) gets the replan's
+            budget = {"time_limit": self.params.time_limit} if any(p.name == "time_limit" for p in spec.parameters) \
+                else None
             msg = self.client.plan(self.scene, record["from"], self.goal, self.threshold, self.params.method,
-                                   surplus=record["surplus"], reconnect_s=2.0)
+                                   params=budget, surplus=record["surplus"], reconnect_s=2.0)
             record["plan_s"], record["job"] = round(time.perf_counter() - t0, 4), msg.get("job")
             result = msg.get("result") or {}
+            record["optimal"] = result.get("optimal")  # False: the budget's best path, not proven
             if msg.get("state") != "done" or not result.get("path"):
                 error = (msg.get("error") or {}).get("message") or result.get("reason") or msg.get("state")
                 raise InputError("no_path", f"no new path: {error}")
