@@ -5,10 +5,13 @@
                   [--temperature T] [--seed BASE]
 
 Every scenario of the scenarios file with every method through the planner key: SCoTT methods N
-runs on each VLM site (that site alone: no failover during a run), sampling (`--temperature`, default 0.7; run k with seed `--seed`+k, both
-stored in the run's record), classical methods once (they are deterministic); the
-DP-WA* and SCoTT paths are driven by the robot.  Each run is stored as it ends (DIR/runs/), so an
-interrupted evaluation keeps what finished and `--resume DIR` goes on from there.  Writes
+runs on each VLM site (that site alone: no failover during a run), sampling (`--temperature`, default
+0.7; run k with seed `--seed`+k, both stored in the run's record), classical methods once (they are
+deterministic); the DP-WA* and SCoTT paths are driven by the robot.  Each run is stored as it ends
+(DIR/runs/), so an interrupted evaluation keeps what finished.  The request (scenarios, methods, runs, VLM sites, SCoTT
+parameters, sampling, robot) is stored when the evaluation starts (DIR/request.json), and `--resume DIR`
+finishes that request: a flag given with it that says otherwise is an error naming it
+(common/evaluation/request.py).  Writes
 DIR/report.md, DIR/report.json and PNG figures.  `scott-dt demo` is the short one: one run each.
 
 `--reference` (the demo's default) brings up the reference site beside the bundled model, as VLM site
@@ -34,62 +37,96 @@ CLASSICAL_NOTE = "classical methods (A*, N-WA*, DP-WA*) are deterministic: run o
 TEMPERATURE = 0.7  # SCoTT runs sample: ten runs at temperature 0 would be one run ten times
 
 
+DEFAULTS = {"runs": 10, "temperature": TEMPERATURE, "seed": 0, "robot": "r1", "reference": False, "out": Path("out")}
+
+
 def register(sub) -> None:
     for name, doc in (("eval", "the paper's evaluation through the services: Tables I and II, report, figures"),
                       ("demo", "the short evaluation: every scenario and method once, on the bundled map and model")):
+        d = {**DEFAULTS, "runs": 1, "reference": True} if name == "demo" else DEFAULTS
+        # the request's flags default to None: `--resume` tells a flag given from one left out
         p = sub.add_parser(name, help=doc)
         p.add_argument("--scenario", action="append", default=None, help="a scenario's name (repeatable; default all)")
         p.add_argument("--method", action="append", default=None, choices=methods.NAMES,
                        help="a method (repeatable; default all)")
-        p.add_argument("--runs", type=int, default=1 if name == "demo" else 10,
-                       help="runs of each SCoTT method per scenario and site (default %(default)s)")
+        p.add_argument("--runs", type=int, default=None,
+                       help=f"runs of each SCoTT method per scenario and site (default {d['runs']})")
         p.add_argument("--vlm-site", action="append", default=None, help="VLM site(s) for SCoTT (default: every live one)")
         p.add_argument("--scenarios", default=None, metavar="FILE", help="a scenarios file (default: the paper's)")
-        p.add_argument("--scott-param", action="append", default=[], metavar="K=V",
+        p.add_argument("--scott-param", action="append", default=None, metavar="K=V",
                        help="a SCoTT parameter for every SCoTT run, e.g. n_areas=5")
-        p.add_argument("--temperature", type=float, default=TEMPERATURE,
-                       help="the VLM's sampling temperature for SCoTT runs (default %(default)s: runs vary)")
-        p.add_argument("--seed", type=int, default=0,
-                       help="seed base: SCoTT run k samples with seed BASE+k (default %(default)s)")
-        p.add_argument("--out", type=Path, default=Path("out"), help="report folder (default %(default)s)")
-        p.add_argument("--resume", type=Path, default=None, metavar="DIR", help="go on with an interrupted evaluation")
-        p.add_argument("--robot", default="r1", help="the robot that drives the paths")
-        p.add_argument("--reference", action=argparse.BooleanOptionalAction, default=name == "demo",
+        p.add_argument("--temperature", type=float, default=None,
+                       help=f"the VLM's sampling temperature for SCoTT runs (default {TEMPERATURE:g}: runs vary)")
+        p.add_argument("--seed", type=int, default=None,
+                       help="seed base: SCoTT run k samples with seed BASE+k (default 0)")
+        p.add_argument("--out", type=Path, default=None, help="report folder (default out)")
+        p.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                       help="finish the evaluation stored in DIR (its request: flags that say otherwise are an error)")
+        p.add_argument("--robot", default=None, help="the robot that drives the paths (default r1)")
+        p.add_argument("--reference", action=argparse.BooleanOptionalAction, default=None,
                        help="also run SCoTT on the reference site, which answers from DP-WA*'s optimum (not a "
                             "model: the pipeline's ceiling; benchmarks/reference/), as VLM site 'reference' of the "
-                            "evaluation's own system (not with --connect) (default: %(default)s)")
+                            "evaluation's own system (not with --connect) (default: "
+                            f"{'yes' if d['reference'] else 'no'})")
         add_connect_flags(p, bring_up=True)
-        p.set_defaults(func=cmd_eval)
+        p.set_defaults(func=cmd_eval, defaults=d)
+
+
+def given_request(args) -> dict:
+    """The request fields the command line gave (the flags not left out), as the stored request holds them."""
+    given = {"scenarios": args.scenario, "methods": args.method, "runs": args.runs, "sites": args.vlm_site,
+             "scott_params": None if args.scott_param is None else dict(_kv(p) for p in args.scott_param),
+             "temperature": args.temperature, "seed": args.seed, "robot": args.robot, "reference": args.reference,
+             "scenarios_file": None if args.scenarios is None else str(Path(args.scenarios).resolve())}
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def request_of(args):
+    """What this command asks for, and its scenarios: with --resume the stored request (flags that say
+    otherwise are an error), else the flags with their defaults (`sites` None until the live VLM sites
+    are known)."""
+    from common.evaluation.request import load_request, resumed
+    from common.scenarios import load_scenarios
+
+    given = given_request(args)
+    if args.resume:
+        if args.out is not None and Path(args.out).resolve() != Path(args.resume).resolve():
+            raise InputError("bad_resume", f"--out {args.out} and --resume {args.resume}: a resumed evaluation "
+                             "writes into its own folder")
+        request = resumed(load_request(args.resume), given)
+        return request, load_scenarios(request["scenarios_file"])
+    scenarios = load_scenarios(given.get("scenarios_file"))
+    request = {"scenarios_file": None, "scenarios": [s.name for s in scenarios], "methods": list(methods.NAMES),
+               "sites": None, "scott_params": {},
+               **{k: args.defaults[k] for k in ("runs", "temperature", "seed", "robot", "reference")}, **given}
+    if request["runs"] < 1:
+        raise InputError("bad_param", f"--runs must be at least 1, got {request['runs']}")
+    for k in ("temperature", "seed"):
+        if k in request["scott_params"]:
+            raise InputError("bad_param", f"--scott-param {k}=… is set per run by the evaluation: use --{k}")
+    methods.method("scott").parse({**request["scott_params"], **sampling(request, request["runs"] - 1)})
+    for name in request["scenarios"]:
+        scenarios[name]  # an unknown name: the scenarios' own error, before anything runs
+    return request, scenarios
 
 
 def cmd_eval(args) -> int:
-    from common.scenarios import load_scenarios
-
-    out = args.resume or args.out
-    if args.runs < 1:
-        raise InputError("bad_param", f"--runs must be at least 1, got {args.runs}")
-    scott_params = dict(_kv(p) for p in args.scott_param)
-    for k in ("temperature", "seed"):
-        if k in scott_params:
-            raise InputError("bad_param", f"--scott-param {k}=… is set per run by the evaluation: use --{k}")
-    methods.method("scott").parse({**scott_params, **sampling(args, args.runs - 1)})  # refuse bad ones first
-    scenarios = load_scenarios(args.scenarios)
-    chosen = [scenarios[n] for n in args.scenario] if args.scenario else list(scenarios)
-    wanted = args.method or list(methods.NAMES)
+    out = args.resume or args.out or args.defaults["out"]
+    request, scenarios = request_of(args)
     console = console_for_tables()
     if args.connect:
-        return _evaluate(args, out, scenarios, chosen, wanted, scott_params, args.connect, console)
+        return _evaluate(args, out, scenarios, request, args.connect, console)
     from deploy.launcher import Launcher, free_port
 
     t0 = time.monotonic()
     listen = f"tcp/127.0.0.1:{free_port()}"
     with contextlib.ExitStack() as stack:
-        cloud = stack.enter_context(reference_site(scenarios.scene, out / "logs")) if args.reference else None
+        cloud = stack.enter_context(reference_site(scenarios.scene, out / "logs")) if request["reference"] else None
         up = stack.enter_context(Launcher(scenarios.scene, listen, out / "logs", cloud=cloud,
                                           log=lambda m: console.print(f"[dim]launcher: {m}[/]")))
         console.print(f"system up on {listen} in {time.monotonic() - t0:.1f} s ({len(up.expected)} processes, "
                       f"logs in {out / 'logs'}){'; the reference site (not a model) beside the model' if cloud else ''}")
-        code = _evaluate(args, out, scenarios, chosen, wanted, scott_params, up.connect, console)
+        code = _evaluate(args, out, scenarios, request, up.connect, console)
         if cloud:
             console.print(reference_summary(cloud["url"]))
         return code
@@ -149,14 +186,13 @@ def reference_summary(url: str) -> str:
             f"{st['marks_match']} of {st['images']} heatmaps showed start and goal where the request said")
 
 
-def sampling(args, k: int) -> dict:
-    """The sampling parameters of SCoTT run k: the evaluation's temperature and the seed BASE+k.
+def sampling(request: dict, k: int) -> dict:
+    """The sampling parameters of SCoTT run k: the request's temperature and the seed BASE+k.
 
-    >>> import argparse
-    >>> sampling(argparse.Namespace(temperature=0.7, seed=100), 2)
+    >>> sampling({"temperature": 0.7, "seed": 100}, 2)
     {'temperature': 0.7, 'seed': 102}
     """
-    return {"temperature": float(args.temperature), "seed": int(args.seed) + k}
+    return {"temperature": float(request["temperature"]), "seed": int(request["seed"]) + k}
 
 
 def _kv(text: str) -> tuple[str, str]:
@@ -166,31 +202,33 @@ def _kv(text: str) -> tuple[str, str]:
     return k, v
 
 
-def _evaluate(args, out: Path, scenarios, chosen, wanted, scott_params, connect, console) -> int:
+def _evaluate(args, out: Path, scenarios, request: dict, connect, console) -> int:
     from client.zenoh_client import Client
     from common import schemas
+    from common.evaluation.request import planned_runs, save_request
     from common.evaluation.runs import RunStore, run_key
     from common.evaluation.write import print_report, write_report
 
     store = RunStore(out)
     with Client(connect, config=args.config) as client:
         config = client.get_one(keys.VLM_CONFIG)
-        sites = args.vlm_site or config["live"] or [config["active"]]
-        todo = [(s, m, site, k) for s in chosen for m in wanted
-                for site, n in ([(x, args.runs) for x in sites] if methods.method(m).needs_vlm else [(None, 1)])
-                for k in range(n)]
-        skipped = sum(store.has(run_key(s.name, m, site, k)) for s, m, site, k in todo)
+        if not args.resume:  # a new evaluation: its request stored before its first run (default sites: the live)
+            request = {**request, "sites": request["sites"] or config["live"] or [config["active"]]}
+            save_request(out, request)
+        todo = planned_runs(request)
+        skipped = sum(store.has(run_key(*run)) for run in todo)
         console.print(f"{len(todo)} runs ({skipped} done before){'; ' + CLASSICAL_NOTE if skipped < len(todo) else ''}"
-                      f"; SCoTT runs sample at temperature {args.temperature:g}, run k with seed {args.seed}+k")
+                      f"; SCoTT runs sample at temperature {request['temperature']:g}, run k with seed "
+                      f"{request['seed']}+k")
         before = (config["active"], config["order"])
         try:
-            for n, (s, m, site, k) in enumerate(todo, 1):
-                key = run_key(s.name, m, site, k)
+            for n, (name, m, site, k) in enumerate(todo, 1):
+                key = run_key(name, m, site, k)
                 if store.has(key):
                     continue
-                console.print(f"[{n}/{len(todo)}] {s.name} {m}{f' on {site}' if site else ''}"
+                console.print(f"[{n}/{len(todo)}] {name} {m}{f' on {site}' if site else ''}"
                               f"{f' run {k + 1}' if site else ''} …")
-                record = _run(client, args, scenarios.scene, s, m, site, k, scott_params, console)
+                record = _run(client, request, scenarios.scene, scenarios[name], m, site, k, console)
                 store.save({"key": key, **record})
         except KeyboardInterrupt:
             raise Cancelled("cancelled", f"interrupted: the finished runs are in {out / 'runs'}; "
@@ -199,20 +237,24 @@ def _evaluate(args, out: Path, scenarios, chosen, wanted, scott_params, connect,
             if any(site for _, _, site, _ in todo):
                 client.use_vlm(*before)
         gmap = schemas.gainmap_from_msg(client.get_one(keys.gainmap(scenarios.scene)))
-        report = write_report(out, gmap, scenarios, chosen, wanted, sites, store.load_all(), vlm_rows(client)[1])
+        chosen = [scenarios[n] for n in request["scenarios"]]
+        report = write_report(out, gmap, scenarios, chosen, request["methods"], request["sites"], store.load_all(),
+                              vlm_rows(client)[1])
     print_report(report, console)
     console.print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures: "
                   f"{', '.join(str(out / f) for f in report['figures'])}")
     return 0
 
 
-def _run(client, args, scene: str, s, method: str, site: str | None, k: int, scott_params: dict, console) -> dict:
+def _run(client, request: dict, scene: str, s, method: str, site: str | None, k: int, console) -> dict:
     """One plan (and, for DP-WA* and SCoTT, one drive); failures are recorded, not raised."""
     if site:  # this site only: a failover would put another site's answers in this site's row
         client.use_vlm(site, [site])
         _wait_active(client, site)
+    from common.evaluation.recompute import drive_outcome
+
     vlm = methods.method(method).needs_vlm
-    params = {**scott_params, **sampling(args, k)} if vlm else {}
+    params = {**request["scott_params"], **sampling(request, k)} if vlm else {}
     record = {"scenario": s.name, "method": method, "site": site, "run": k, "threshold": s.threshold,
               "when": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "params": params}
     if vlm:  # what this run sampled with, as the evaluation sent it
@@ -234,14 +276,16 @@ def _run(client, args, scene: str, s, method: str, site: str | None, k: int, sco
                   error=msg.get("error"), wall_s=round(time.perf_counter() - t0, 3))
     r = msg.get("result") or {}
     if methods.method(method).driven and r.get("path"):
-        drive = client.drive(scene, args.robot, job=msg["job"], reset=True)
+        drive = client.drive(scene, request["robot"], job=msg["job"], reset=True)
         record["drive"] = drive.get("result") if drive["state"] == "done" else None
         record["drive_error"] = drive.get("error")
     widened = f" (areas widened x{r['widened']:g})" if (r.get("widened") or 1) > 1 else ""
     fallback = " (fallback: full DP-WA*)" if r.get("fallback") else ""
     verdict = "—" if not r.get("path") else f"{r['length']:.2f} m, gain {r['avg_gain']:.3f}" \
         f"{'' if r.get('feasible') else ' (misses G)'}{fallback}{widened}"
-    console.print(f"    {msg['state']}: {verdict} in {record['wall_s']:.1f} s")
+    driven = drive_outcome(record)  # a drive that touched a wall: a failed drive, and no valid path
+    console.print(f"    {msg['state']}: {verdict} in {record['wall_s']:.1f} s"
+                  f"{'' if driven is None else '; drive ' + ('ok' if driven == 'ok' else 'failed: ' + driven)}")
     return record
 
 

@@ -168,6 +168,8 @@ CODES: dict[str, Code] = dict([
     _c("bad_render", _I, "a heatmap render request: width, overlay paths, colours, points"),
     _c("bad_request", _I, "a spoken request that is empty or longer than 2,000 characters"),
     _c("bad_resolution", _I, "a grid resolution that is not positive or gives too many waypoints"),
+    _c("bad_resume", _I, "an evaluation folder to resume without its stored request (request.json), or a flag "
+       "given with --resume that contradicts the stored request"),
     _c("bad_result", _I, "a result file without a method and a path"),
     _c("bad_robot", _I, "a robot id that is not a non-empty string"),
     _c("bad_run", _I, "a run record of an evaluation that cannot be read or is not one"),

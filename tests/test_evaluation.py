@@ -112,3 +112,27 @@ def test_a_real_pipeline_result_feeds_the_report(gmap):
     assert row["success"] == {"first": True, "reasked": True, "g_rounds": True}
     assert [row["usage"][k]["calls"] for k in ("coarse", "focus", "refine", "g_rounds", "total")] == [1, 1, 1, 0, 3]
     assert (row["temperature"], row["seed"]) == (0.7, 3)
+
+
+def test_the_console_tables_fit_the_terminal_without_cutting_a_header(gmap, records):
+    """At 120 columns rich cut Table I's 18 headers to 'scena…', 'optim…': the console prints each table in
+    parts that fit, the key columns repeated, every header whole (wrapped between its words)."""
+    import io
+
+    from rich.console import Console
+
+    from common.evaluation.tables import SUBTASK_HEADER, TABLE1_HEADER, TABLE2_HEADER
+    from common.evaluation.write import NOTE, print_report
+
+    report = build_report(gmap, [S], records, ["astar", "dpwastar", "scott"], ["edge"], PAPER_SCENARIOS.paper_times_s)
+    report["meta"] = {"note": NOTE, "paper": ""}
+    console = Console(width=120, file=io.StringIO())
+    print_report(report, console)
+    text = console.file.getvalue()
+    assert "…" not in text
+    table = [line.rstrip() for line in text.splitlines() if line and line[0] in "┏┃┡│└"]
+    assert table and all(len(line) <= 120 and line[-1] in "┓┃┩│┘" for line in table)  # every part closes
+    words = {w for line in table for w in line.replace("┃", " ").replace("│", " ").split()}
+    assert {w for h in TABLE1_HEADER + TABLE2_HEADER + SUBTASK_HEADER for w in h.split()} <= words
+    assert "Table I: every method, the paper's rows beside ours (1 of" in text  # in parts, each named
+    assert sum(line.startswith("┃ scenario ┃ method") for line in text.splitlines()) >= 3  # keys in every part

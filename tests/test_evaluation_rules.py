@@ -174,11 +174,11 @@ def test_the_evaluation_samples_each_scott_run_with_its_own_seed_and_records_bot
     from client import cli_eval
     sub = argparse.ArgumentParser().add_subparsers()
     cli_eval.register(sub)
-    args = sub.choices["eval"].parse_args(["--seed", "100"])
-    assert args.temperature > 0  # by default
+    request, _ = cli_eval.request_of(sub.choices["eval"].parse_args(["--seed", "100", "--scott-param", "n_areas=2"]))
+    assert request["temperature"] > 0  # by default
     client, console = FakeClient(), Console(file=io.StringIO())
-    runs = [cli_eval._run(client, args, "lab", S, "scott", "edge", k, {"n_areas": "2"}, console) for k in range(3)]
-    runs.append(cli_eval._run(client, args, "lab", S, "astar", None, 0, {}, console))
+    runs = [cli_eval._run(client, request, "lab", S, "scott", "edge", k, console) for k in range(3)]
+    runs.append(cli_eval._run(client, request, "lab", S, "astar", None, 0, console))
     assert [(r.get("temperature"), r.get("seed")) for r in runs] == [(0.7, 100), (0.7, 101), (0.7, 102), (None, None)]
     assert client.sent == [{"n_areas": "2", "temperature": 0.7, "seed": 100 + k} for k in range(3)] + [{}]
 
@@ -271,3 +271,40 @@ def test_figures_name_paths_by_the_paper_and_label_the_fallback(gmap, p):
     assert labels == ["A*", "N-WA*", "DP-WA*", "SCoTT", "SCoTT-DP-WA*", "SCoTT-DP-WA* fallback: full DP-WA*'s path"]
     series = {s["label"]: s for s in bar_series(report)}
     assert series["SCoTT-DP-WA*"]["length"] == {}  # its only run fell back: no bar of its own
+
+
+# -- wall clearance: a drive that touched a wall is a failed drive, and its path no valid one ------------------------
+
+def drive(collisions=0, gain=0.7, rms=0.005, reached=True, reason=""):
+    return {"reached": reached, "reason": reason, "collision_count": collisions, "experienced_gain": gain,
+            "tracking_error_rms": rms}
+
+
+def test_a_drive_that_touched_a_wall_is_a_failed_drive_and_no_valid_path(gmap, p):
+    from common.evaluation.tables import RUNS_HEADER, TABLE1_HEADER, runs_rows
+    runs = [{**record("scott", scott_result(p["DP"]), run=0), "drive": drive(gain=0.71, rms=0.004)},
+            {**record("scott", scott_result(p["DP"]), run=1), "drive": drive(collisions=2, gain=0.5, rms=0.03)},
+            {**record("scott", scott_result(p["NW"]), run=2), "drive": drive(reached=False, reason="time_limit",
+                                                                             gain=0.6, rms=0.01)}]
+    report = report_of(gmap, runs)
+    t = entry(report, "scott")
+    assert (t["meets"], t["drives"], t["drives_failed"], t["collided"]) == (2, 3, 2, 1)
+    assert t["experienced_gain"] == (0.71, None) and t["tracking_rms"] == (0.004, None)  # the drive that succeeded
+    assert t["all_length"][0] == pytest.approx((p["DP"]["length"] + p["NW"]["length"]) / 2, abs=1e-6)
+    t2 = entry(report, "scott", "table2")
+    assert (t2["success"]["g_rounds"], t2["valid"]) == (2, 2)
+    collided = report["runs"][len(classical()) + 1]
+    assert (collided["valid"], collided["meets"], collided["legal"], collided["success"]["g_rounds"],
+            collided["model_route"]) == (False, False, True, False, True)
+    row = printed(table1_rows(report), "SCoTT")
+    assert [row[TABLE1_HEADER.index(h)] for h in ("meets G", "drives failed", "robot gain", "tracking RMS (m)")] == \
+        ["2/3", "2/3 (1 collision)", "0.710", "0.004"]
+    assert [r[RUNS_HEADER.index("drive")] for r in runs_rows(report)][-3:] == \
+        ["ok", "failed: collision (2 contacts)", "failed: not reached (time_limit)"]
+    assert printed(table1_rows(report), "A*")[TABLE1_HEADER.index("drives failed")] == "—"  # not driven
+
+
+def test_dpwastar_paths_that_touch_a_wall_are_no_optimum(gmap, p):
+    runs = [r if r["method"] != "dpwastar" else {**r, "drive": drive(collisions=1)} for r in classical()]
+    report = build_report(gmap, [S], runs + [record("scott", scott_result(p["DP"]))], ["dpwastar", "scott"], ["edge"])
+    assert entry(report, "dpwastar")["meets"] == 0 and entry(report, "scott")["gain_gap"] == (None, None)

@@ -8,6 +8,12 @@ and a legal path.  Success needs a complete pipeline (every subtask answered, no
 counted at three stages (`stages`): on the model's first answers, after the rule re-asks, and
 after the G rounds.  For SCoTT-DP-WA*, a run that fell back to full DP-WA* or whose focus areas
 had to be widened is no success of the model's areas.
+
+Wall clearance: a path the robot cannot drive without touching a wall is not a valid path.  A run
+whose drive collided (`drive` "collision") is neither valid nor meets G — no success, out of every
+mean of the paths — and is counted apart (`drive_outcome`); its path stays legal on the grid
+(`legal`, what the model route is judged on).  A drive that did not reach the goal, or gave no
+result, is a failed drive too (out of the robot's means) but says nothing against the path.
 """
 
 from __future__ import annotations
@@ -156,7 +162,7 @@ def stages(gmap, record: dict, scenario, metrics: dict) -> dict:
     calls = scott.get("calls") or []
     complete = (record.get("state") == "done" and scott.get("complete") is True and not scott.get("errors")
                 and (method not in FOCUSED or result.get("focused") is not None))
-    route = model_route(scott, metrics["valid"])
+    route = model_route(scott, metrics.get("legal", metrics["valid"]))
     reasks = sum(int(c.get("round") or 0) > 0 and c.get("label") != G_ROUND for c in calls)
     g_rounds = scott.get("g_rounds") or []
     adopted = sum(bool(g.get("adopted")) for g in g_rounds)
@@ -211,6 +217,26 @@ def sampling(record: dict) -> tuple[float | None, int | None]:
     return (None if t is None else float(t)), (None if seed is None or int(seed) < 0 else int(seed))
 
 
+def drive_outcome(record: dict) -> str | None:
+    """How a run's drive went: None (not driven), "ok", "collision" (it touched a wall or a box),
+    "not reached (REASON)", or "no result" (the drive failed to run).
+
+    >>> ok = {"reached": True, "collision_count": 0, "reason": ""}
+    >>> drive_outcome({}), drive_outcome({"drive": ok}), drive_outcome({"drive": {**ok, "collision_count": 1}})
+    (None, 'ok', 'collision')
+    >>> drive_outcome({"drive": {**ok, "reached": False, "reason": "time_limit"}}), drive_outcome({"drive": None})
+    ('not reached (time_limit)', 'no result')
+    """
+    if "drive" not in record:
+        return None
+    drive = record["drive"]
+    if not drive:
+        return "no result"
+    if drive.get("collision_count"):
+        return "collision"
+    return "ok" if drive.get("reached") else f"not reached ({drive.get('reason') or '?'})"
+
+
 def run_row(gmap, record: dict, scenario) -> dict:
     """One run's numbers as the report uses them, recomputed from its stored path against `scenario`.
 
@@ -227,6 +253,9 @@ def run_row(gmap, record: dict, scenario) -> dict:
     result = record.get("result") or {}
     method = record["method"]
     r = recompute(gmap, result, scenario)
+    r["legal"], drive = r["valid"], drive_outcome(record)
+    if drive == "collision":  # a path the robot cannot drive without touching a wall is not a valid path
+        r.update(valid=False, meets=False)
     scott = result.get("scott") or {}
     lower = result.get("lower_bound")
     row = {"scenario": record["scenario"], "method": method, "title": title(method), "site": record.get("site"),
@@ -250,8 +279,9 @@ def run_row(gmap, record: dict, scenario) -> dict:
     if method in FOCUSED:
         full = result.get("full_dpwastar") or {}
         row.update(reduction=focus_reduction(gmap, result, scenario), full_time_s=full.get("time_s"))
-    drive = record.get("drive")
-    if drive:
-        row.update(drive_reached=drive["reached"], experienced_gain=drive["experienced_gain"],
-                   tracking_rms=drive["tracking_error_rms"], collisions=drive["collision_count"])
+    row["drive"] = drive
+    if record.get("drive"):
+        d = record["drive"]
+        row.update(drive_reached=d["reached"], experienced_gain=d["experienced_gain"],
+                   tracking_rms=d["tracking_error_rms"], collisions=d["collision_count"])
     return row

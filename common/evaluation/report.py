@@ -8,7 +8,10 @@ Table I (the paper's): per scenario and method (the paper's names), how many run
 distinct paths, how many had no path (and how many of those the solver proved infeasible),
 finished every subtask, fell back or were widened (and by how much); average gain, length and the
 gain and length gaps to DP-WA*'s optimum as means with their spread over the runs that meet G (with
-the count); time.  SCoTT-DP-WA*'s runs that fell back
+the count); time; the robot's drives: how many failed (a collision, the goal not reached) and its
+experienced gain and tracking error over the drives that succeeded.  A run whose drive touched a wall
+has no valid path (`recompute`: wall clearance): it meets no G and stands in no mean of the paths.
+SCoTT-DP-WA*'s runs that fell back
 to full DP-WA* are summarised apart (`fallback`): full DP-WA*'s path is not the method's.  Runs on
 a reference site (a stand-in answering from DP-WA*'s optimum) are rows of their own, never a
 model's.  The paper's own rows stand per scenario beside ours (`paper`).
@@ -47,14 +50,21 @@ def paths_summary(rows: list[dict], optimum: dict | None) -> dict:
     """Path numbers of a set of runs: counts, means with spread over the runs that meet G, gaps to
     DP-WA*'s optimum ({"length", "avg_gain"}), and all runs with a path for what misses G."""
     meeting = [r for r in rows if r["valid"] and r["meets"]]
+    drivable = [r for r in rows if r.get("drive") != "collision"]  # a path that hit a wall: in no mean
+    driven = [r for r in rows if r.get("drive") is not None]
     out = {"n": len(rows), "valid": sum(bool(r["valid"]) for r in rows), "meets": len(meeting),
            "avg_gain": mean_spread(r["avg_gain"] for r in meeting), "length": mean_spread(r["length"] for r in meeting),
-           "all_gain": mean_spread(r["avg_gain"] for r in rows), "all_length": mean_spread(r["length"] for r in rows)}
+           "all_gain": mean_spread(r["avg_gain"] for r in drivable),
+           "all_length": mean_spread(r["length"] for r in drivable),
+           "drives": len(driven), "drives_failed": sum(r["drive"] != "ok" for r in driven),
+           "collided": sum(r["drive"] == "collision" for r in driven)}
     opt = optimum or {}
     for key, name in (("gain_gap", "avg_gain"), ("length_gap", "length")):
         out[key] = mean_spread(_gap(r[name], opt.get(name)) for r in meeting) if optimum else (None, None)
-    for name in ("time_s", "whole_s", "experienced_gain", "tracking_rms", "reduction", "full_time_s"):
+    for name in ("time_s", "whole_s", "reduction", "full_time_s"):
         out[name] = mean_spread(r.get(name) for r in rows)
+    for name in ("experienced_gain", "tracking_rms"):  # the robot's numbers: over the drives that succeeded
+        out[name] = mean_spread(r.get(name) for r in driven if r["drive"] == "ok")
     t, tf = out["time_s"][0], out["full_time_s"][0]
     out["time_saving"] = None if t is None or not tf else 1.0 - t / tf
     out["proven_optimal"] = all(r.get("optimal") is True for r in rows) if rows else None

@@ -71,7 +71,20 @@ def _no_path(t: dict) -> str:
 TABLE1_HEADER = ("scenario", "method", "runs", "no path", "complete", "fallbacks", "widened", "meets G",
                  "avg gain (runs meeting G)", "length (m) (runs meeting G)", "gain gap to DP-WA*",
                  "length gap to DP-WA*", "time (s)", "proven optimal", "search space cut", "time vs full DP-WA*",
-                 "robot gain", "tracking RMS (m)")
+                 "drives failed", "robot gain", "tracking RMS (m)")
+
+
+def _drives(t: dict) -> str:
+    """'1/2 (1 collision)': of the row's drives, how many failed, and how many of those touched a wall.
+
+    >>> _drives({"drives": 2, "drives_failed": 1, "collided": 1}), _drives({"drives": 0}), _drives({"drives": 1,
+    ...                                                                    "drives_failed": 0, "collided": 0})
+    ('1/2 (1 collision)', '—', '0/1')
+    """
+    if not t.get("drives"):
+        return "—"
+    c = t["collided"]
+    return f"{t['drives_failed']}/{t['drives']}" + (f" ({c} collision{'s' * (c != 1)})" if c else "")
 
 
 def table1_rows(report: dict) -> list[tuple[str, ...]]:
@@ -88,18 +101,18 @@ def table1_rows(report: dict) -> list[tuple[str, ...]]:
                         _ms(t["time_s"], ".2f"), _yn(t["proven_optimal"]) if t["method"] in EXACT else "—",
                         "—" if not dp or t["reduction"][0] is None else f"{100 * t['reduction'][0]:.0f} %",
                         "—" if t["time_saving"] is None else f"{-100 * t['time_saving']:+.1f} %",
-                        _ms(t["experienced_gain"]), _ms(t["tracking_rms"])))
+                        _drives(t), _ms(t["experienced_gain"]), _ms(t["tracking_rms"])))
             f = t.get("fallback")
             if f:
                 gain, length = _gain_length(f)
                 out.append((s, f"{t['label']} fallback: full DP-WA*'s path", str(f["runs"]),
                             "—", "—", str(f["runs"]), "—", f"{f['meets']}/{f['runs']}", gain, length,
                             _pct(f["gain_gap"]), _pct(f["length_gap"]), _ms(f["time_s"], ".2f"), "—", "—", "—",
-                            _ms(f["experienced_gain"]), _ms(f["tracking_rms"])))
+                            _drives(f), _ms(f["experienced_gain"]), _ms(f["tracking_rms"])))
         for p in (p for p in report.get("paper", []) if p["scenario"] == s):
             time = "—" if p["time_s"] is None else f"{p['time_s']:g} ({p['time_scope']})"
             out.append((s, f"paper: {p['title']}", "—", "—", "—", "—", "—", "—", _num(p["avg_gain"]),
-                        _num(p["length"]), "—", "—", time, "—", "—", "—", "—", "—"))
+                        _num(p["length"]), "—", "—", time, "—", "—", "—", "—", "—", "—"))
     return out
 
 
@@ -166,7 +179,20 @@ def subtask_rows(report: dict) -> list[tuple[str, ...]]:
 
 RUNS_HEADER = ("scenario", "method", "site", "run", "state", "T", "seed", "length (m)", "avg gain", "valid",
                "meets G", "complete", "model's route", "success: first / re-asks / G rounds", "fallback", "widened",
-               "time (s)")
+               "drive", "time (s)")
+
+
+def _drive(r: dict) -> str:
+    """A run's drive: 'ok', 'failed: collision (2 contacts)', 'failed: not reached (time_limit)', or '—'.
+
+    >>> _drive({"drive": "collision", "collisions": 2}), _drive({"drive": "ok"}), _drive({"drive": None})
+    ('failed: collision (2 contacts)', 'ok', '—')
+    """
+    d = r.get("drive")
+    if d in (None, "ok"):
+        return d or "—"
+    n = r.get("collisions") or 0
+    return f"failed: {d}" + (f" ({n} contact{'s' * (n != 1)})" if d == "collision" else "")
 
 
 def runs_rows(report: dict) -> list[tuple[str, ...]]:
@@ -179,7 +205,45 @@ def runs_rows(report: dict) -> list[tuple[str, ...]]:
                     _num(r["avg_gain"], ".3f"), _yn(r["valid"]), _yn(r["meets"]),
                     _yn(r["complete"]) if scott else "—", _yn(r["model_route"]) if scott else "—", ok,
                     _yn(r.get("fallback")), "—" if r.get("widened") is None else f"×{r['widened']:g}",
-                    _num(r["time_s"], ".2f")))
+                    _drive(r), _num(r["time_s"], ".2f")))
+    return out
+
+
+def column_parts(header, rows, width: int, keys: int = 2) -> list[list[int]]:
+    """The columns of a table too wide for `width`, in parts that fit: each part repeats the first `keys`
+    columns (what a row is) and takes the next columns while they fit whole — no header is cut, a header
+    wraps between its words.  A column needs its longest cell, or at least its longest word; a key
+    column wraps its cells beyond 24 characters.  Each column costs 3 more (padding and rule), a table 1.
+
+    >>> column_parts(("scenario", "method", "avg gain", "length (m)"), [("path1", "A*", "0.700", "9.741")], 35)
+    [[0, 1, 2], [0, 1, 3]]
+    >>> column_parts(("scenario", "method", "avg gain"), [("path1", "A*", "0.700")], 200)
+    [[0, 1, 2]]
+    """
+    need = column_widths(header, rows, keys)
+    parts, part, used = [], [], 1 + sum(need[i] + 3 for i in range(keys))
+    for i in range(keys, len(header)):
+        if part and used + need[i] + 3 > width:
+            parts.append(part)
+            part, used = [], 1 + sum(need[k] + 3 for k in range(keys))
+        part.append(i)
+        used += need[i] + 3
+    return [list(range(keys)) + p for p in parts + [part]]
+
+
+def column_widths(header, rows, keys: int = 2) -> list[int]:
+    """Each column's width: its longest cell (a key column's up to 24 characters), never below its
+    longest word, header included (see `column_parts`).
+
+    >>> column_widths(("scenario", "method", "avg gain (runs meeting G)"), [("path1", "DP-WA*", "0.700")])
+    [8, 6, 7]
+    """
+    out = []
+    for i, title in enumerate(header):
+        cells = [r[i] for r in rows]
+        word = max(len(w) for text in (title, *cells) for w in text.split() or [""])
+        longest = max((len(c) for c in cells), default=0)
+        out.append(max(word, min(longest, 24) if i < keys else longest))
     return out
 
 

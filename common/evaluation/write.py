@@ -10,8 +10,9 @@ from common.evaluation.figures import bars_figure, drive_figure, paths_figure
 from common.evaluation.paper import NOT_BUNDLED, paper_table2
 from common.evaluation.recompute import DRIVEN, is_reference
 from common.evaluation.report import build_report
-from common.evaluation.tables import (RUNS_HEADER, SUBTASK_HEADER, TABLE1_HEADER, TABLE2_HEADER, markdown_table,
-                                      runs_rows, subtask_rows, table1_rows, table2_rows)
+from common.evaluation.tables import (RUNS_HEADER, SUBTASK_HEADER, TABLE1_HEADER, TABLE2_HEADER, column_parts,
+                                      column_widths, markdown_table, runs_rows, subtask_rows, table1_rows,
+                                      table2_rows)
 from common.files import write_atomic
 from common.schemas import jsonable
 
@@ -25,9 +26,13 @@ NOTE = ("The paper's numbers (its Table I: Llama-4-Scout-17B on a GPU cluster, i
         "its own. Time is each method's own planning time (a solver's search; SCoTT's whole pipeline with its "
         "model calls; SCoTT-DP-WA*'s DP-WA* search inside the focus areas, its model calls are in Table II's "
         "time). Classical methods are deterministic and ran once; SCoTT runs sample (temperature and seed per "
-        "run in Table II and the runs).")
+        "run in Table II and the runs). Wall clearance: a path the robot cannot drive without touching a wall is "
+        "not a valid path, so a run whose drive collided meets no G, is no success and stands in no mean of the "
+        "paths; 'drives failed' counts it (with drives that did not reach the goal or gave no result), and the "
+        "robot's gain and tracking error are means over the drives that succeeded.")
 SUCCESS = ("success = a complete pipeline (every subtask gave its answer, no error) and a valid path (legal on the "
-           "grid, from the scenario's start to its goal) that meets the scenario's G with no repair beyond "
+           "grid, from the scenario's start to its goal, and driven by the robot without touching a wall) "
+           "that meets the scenario's G with no repair beyond "
            "snapping to waypoints (recomputed from the stored repairs: a point moved out of an obstacle, a dropped "
            "point, an A* detour, a cut loop or an unreachable join make a run a failure even when its repaired "
            "path meets G). Counted on the model's first answers (no rule re-ask), after the rule re-asks (before "
@@ -103,17 +108,25 @@ def markdown(report: dict, scenarios, chosen) -> str:
 
 
 def print_report(report: dict, console) -> None:
+    """The tables on the console, each in parts as wide as the console (the key columns repeated in
+    each part, no header cut: `column_parts`), then the notes."""
     from rich.table import Table
 
-    for title, header, rows in (("Table I: every method, the paper's rows beside ours", TABLE1_HEADER,
-                                 table1_rows(report)),
-                                ("Table II: SCoTT per VLM site", TABLE2_HEADER, table2_rows(report)),
-                                ("Model calls per subtask: latency and tokens", SUBTASK_HEADER, subtask_rows(report))):
+    for title, header, rows, keys in (("Table I: every method, the paper's rows beside ours", TABLE1_HEADER,
+                                       table1_rows(report), 2),
+                                      ("Table II: SCoTT per VLM site", TABLE2_HEADER, table2_rows(report), 3),
+                                      ("Model calls per subtask: latency and tokens", SUBTASK_HEADER,
+                                       subtask_rows(report), 3)):
         if not rows or (header is not TABLE1_HEADER and not report["table2"]):
             continue
-        t = Table(*header, title=title)
-        for r in rows:
-            t.add_row(*r)
-        console.print(t)
+        widths = column_widths(header, rows, keys)
+        parts = column_parts(header, rows, console.width, keys)
+        for n, part in enumerate(parts, 1):
+            t = Table(title=title + (f" ({n} of {len(parts)})" if len(parts) > 1 else ""))
+            for i in part:
+                t.add_column(header[i], width=widths[i], overflow="fold")
+            for r in rows:
+                t.add_row(*(r[i] for i in part))
+            console.print(t)
     console.print(report["meta"]["note"])
     console.print(report["meta"]["paper"])
