@@ -22,7 +22,7 @@ from common.errors import InputError, ScottError
 from transport.flags import DEFAULT_CONNECT, add_connect_flags  # noqa: F401
 
 SUBCOMMANDS = ["client.cli_solve", "client.cli_map", "client.cli_services", "client.cli_robot", "client.cli_eval",
-               "client.cli_web"]
+               "client.cli_web", "client.cli_jobs"]
 
 
 def parse_point(text: str) -> tuple[float, float]:
@@ -42,14 +42,15 @@ def add_point_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", "--to", dest="goal", type=parse_point, required=True, metavar="X,Y")
 
 
-def add_method_flags(p: argparse.ArgumentParser) -> None:
-    """One flag per method parameter, from the registry (common/methods.py); each method takes its own."""
-    from common.methods import cli_params
+def add_method_flags(p: argparse.ArgumentParser, runs_on: str | None = None) -> None:
+    """One flag per method parameter, from the registry (common/methods.py); each method takes its own.
+    `runs_on` ("solver"): only the parameters of the methods that run there (`solve` runs no SCoTT)."""
+    from common.methods import METHODS, cli_params
 
-    for prm in cli_params().values():
+    for prm in cli_params(tuple(m for m in METHODS if runs_on in (None, m.runs_on))).values():
         kind = str if prm.type in (bool, str) else prm.type
         p.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"param_{prm.name}", type=kind, default=None,
-                       help=f"{prm.help} (default {prm.default})")
+                       metavar=prm.name.upper(), help=f"{prm.help} (default {prm.default})")
 
 
 def method_params(args) -> dict:
@@ -67,6 +68,38 @@ def no_path(infeasible: str | None, reason: str) -> str:
     """
     head = "no path (proven: none exists)" if infeasible == "proven" else "no path found (not proven that none exists)"
     return f"{head} — {reason}" if reason else head
+
+
+def load_map_arg(text: str):
+    """`--map`'s map: a file, or a bundled scene's shipped map; neither is an InputError listing the scenes.
+
+    >>> load_map_arg("nosuchscene")
+    Traceback (most recent call last):
+    common.errors.InputError: map file 'nosuchscene' does not exist, and no bundled scene has that name (bundled: floor, lab, lab-2ap)
+    """
+    from pathlib import Path
+
+    from common.dtmap import load_map
+    from common.scenes import bundled_scenes
+
+    if not Path(text).exists() and text not in bundled_scenes():
+        raise InputError("unknown_scene", f"map file '{text}' does not exist, and no bundled scene has that name "
+                                          f"(bundled: {', '.join(bundled_scenes())})")
+    return load_map(text)
+
+
+def optimality(optimal: bool | None, lower_bound: float | None = None) -> str:
+    """A result's `optimal` as words: proven, not proven (with the certified lower bound), or not a claim the
+    method makes (A*, N-WA*, SCoTT prove nothing about the shortest feasible path).
+
+    >>> optimality(True), optimality(False, 12.25), optimality(None)
+    ('yes (proven)', 'not proven (lower bound 12.250 m)', 'n/a (this method proves none)')
+    """
+    if optimal is None:
+        return "n/a (this method proves none)"
+    if optimal:
+        return "yes (proven)"
+    return "not proven" + (f" (lower bound {lower_bound:.3f} m)" if lower_bound is not None else "")
 
 
 def console_for_tables(stderr: bool = False):
@@ -100,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """The command; called without `argv` it is the process's entry point (see `_before_exit`)."""
     entry = argv is None
+    if entry:
+        _terminate_as_interrupt()
     argv = sys.argv[1:] if argv is None else argv
     # '--start -2.5,-1': argparse would read '-2.5,-1' as an option; glue value to flag first
     argv = _glue_negative_values(argv)
@@ -117,6 +152,18 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if entry:
             _before_exit()
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM (`timeout`, a supervisor, `kill`) ends a command as Ctrl-C does: KeyboardInterrupt in the main
+    thread, so the job a `plan`, `ask`, `drive` or `eval` follows is cancelled on its service, not left running
+    for nobody; exit 130.  (`up` installs its own handlers: SIGTERM stops what it started.)"""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 def _before_exit() -> None:

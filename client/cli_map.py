@@ -15,7 +15,7 @@ import os
 import time
 from pathlib import Path
 
-from client.cli import add_connect_flags, parse_point
+from client.cli import add_connect_flags, load_map_arg, parse_point
 from common.errors import InputError
 from common.propagation import BACKENDS
 
@@ -140,11 +140,10 @@ def describe_source(source: dict | None) -> str:
 
 
 def cmd_render(args) -> int:
-    from common import dtmap
     from common.focus import load_focus
     from common.render import overlays_from_results, render_heatmap, save_png
 
-    gmap = dtmap.load_map(args.map)
+    gmap = load_map_arg(args.map)
     results = [r for path in args.path for r in _load_results(path)]
     overlays = overlays_from_results(results)
     focus = load_focus(args.focus) if args.focus else []
@@ -184,10 +183,9 @@ def cmd_import(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from common import dtmap
     from common.ros import mapserver
 
-    gmap = dtmap.load_map(args.map)
+    gmap = load_map_arg(args.map)
     paths = mapserver.export(gmap, _out_path(args.out, (".yaml",)))
     _console().print(f"{', '.join(str(p) for p in paths)}: {gmap.shape[1]}x{gmap.shape[0]} cells at "
                                f"{gmap.resolution:g} m, {gmap.n_free} free, origin (cell corner) "

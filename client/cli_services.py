@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from client.cli import (add_connect_flags, add_method_flags, add_point_flags, console_for_tables, method_params,
-                        no_path)
+                        no_path, optimality)
 from transport.flags import DEFAULT_LISTEN
 from common import keys, methods
 from client.follow import follow, job_key
@@ -47,7 +47,9 @@ def register(sub) -> None:
     p.add_argument("--listen", default=os.environ.get("SCOTT_DT_LISTEN", DEFAULT_LISTEN),
                    help="the router's endpoint (default %(default)s; tcp/0.0.0.0:7447 for other hosts)")
     p.add_argument("--solvers", type=int, default=None, help="solver instances (default: deploy/services.py)")
-    p.add_argument("--log-dir", type=Path, default=Path("out/logs"))
+    p.add_argument("--log-dir", type=Path, default=Path("out/logs"), help="each process's log (default %(default)s)")
+    p.add_argument("--state-dir", type=Path, default=None, help="what survives a restart: the job database, the "
+                   "VLM choice, the secure profile's certificates (default: beside --log-dir, out/state)")
     p.add_argument("--vlm-cloud-url", default=os.environ.get("SCOTT_VLM_CLOUD_URL"),
                    help="add a cloud VLM site: an OpenAI-compatible base URL (env SCOTT_VLM_CLOUD_URL); its API key "
                         "from SCOTT_VLM_API_KEY or the file in SCOTT_VLM_API_KEY_FILE")
@@ -131,16 +133,16 @@ def _print_result(msg: dict, elapsed: float, figure) -> None:
     if r["path"] is None:
         console.print(f"{r['method']}: {no_path(r.get('infeasible'), r['reason'])}")
         return
-    console.print(f"{r['method']}: {verdict}, length {r['length']:.3f} m, {len(r['path'])} waypoints, "
-                  f"avg gain {r['avg_gain']:.3f} (G = {r['threshold']:g}), min gain {r['min_gain']:.1f}, "
-                  f"optimal {r['optimal']}")
+    console.print(f"{r['method']}: {verdict}, length {r['length']:.3f} m over {len(r['path'])} waypoints, "
+                  f"average gain {r['avg_gain']:.3f} (G = {r['threshold']:g}), minimum {r['min_gain']:.1f}")
+    console.print(f"  optimal: {optimality(r['optimal'], r.get('lower_bound'))}")
     who = f"solver {r['solver']}" if r.get("solver") else "planner"
-    console.print(f"{who} {r['time_s'] * 1e3:.1f} ms, round trip {elapsed * 1e3:.1f} ms, job {msg['job']}, "
+    console.print(f"  {who} {r['time_s'] * 1e3:.1f} ms, round trip {elapsed * 1e3:.1f} ms; job {msg['job']}; "
                   f"map {r['map_version']}")
     if r.get("scott"):
         console.print(scott_summary(r))
     if figure:
-        console.print(f"figure: {figure}")
+        console.print(f"  figure: {figure}")
 
 
 def scott_summary(r: dict) -> str:
@@ -179,9 +181,10 @@ def cmd_status(args) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
-    from rich.table import Table
+    from rich.table import Column, Table
 
-    table = Table("service", "instance", "state", "version", "uptime", "host:pid", "scene", "details", box=None)
+    table = Table("service", "instance", "state", "version", "uptime", "host:pid", "scene",
+                  Column("details", overflow="fold"), box=None)
     for r in rows:
         d = dict(r.get("details", {}))
         where = f"{d.pop('host', '?')}:{d.pop('pid', r.get('pid') or '?')}"
@@ -192,7 +195,7 @@ def cmd_status(args) -> int:
             shown += f" (last: {f['fault']}" + (f" {f['silent_s']:g} s" if "silent_s" in f else "") + ")"
         table.add_row(r["service"], r["instance"], shown, r.get("version", "?"),
                       f"{r['uptime_s']:.0f} s" if "uptime_s" in r else "?", where, str(d.pop("scene", "")),
-                      " ".join(f"{k}={_short(v)}" for k, v in d.items()))
+                      " ".join(f"{k}={detail(v)}" for k, v in d.items() if v is not None))
     console = console_for_tables()
     console.print(table if rows else f"no service is alive behind {args.connect}")
     if config:
@@ -237,11 +240,16 @@ def with_launcher_states(rows: list[dict], children: list[dict]) -> list[dict]:
     return out + [dict(c) for c in known.values() if c["state"] != "up"]
 
 
-def _short(v) -> str:
-    if isinstance(v, dict):  # e.g. the planner's VLM config: the active site says enough here
-        v = v.get("active", json.dumps(v))
-    text = ",".join(map(str, v)) if isinstance(v, list) else str(v)
-    return text if len(text) <= 12 else text[:8] + "…"
+def detail(v) -> str:
+    """A health detail's value in full (the table wraps it): the VLM config by its active site (printed in
+    full below the table), another dict as compact JSON, a list comma-separated.
+
+    >>> detail({"backend": "sionna", "url": "http://10.0.0.7:8000"}), detail(["edge", "cloud"]), detail(3)
+    ('{"backend":"sionna","url":"http://10.0.0.7:8000"}', 'edge,cloud', '3')
+    """
+    if isinstance(v, dict):
+        return str(v["active"]) if "active" in v else json.dumps(v, separators=(",", ":"))
+    return ",".join(map(str, v)) if isinstance(v, list) else str(v)
 
 
 # -- up / demo ------------------------------------------------------------
@@ -274,7 +282,8 @@ def cmd_up(args) -> int:
     if args.vlm_site and cloud:
         raise InputError("bad_param", "one VLM site beside the edge one: --vlm-site or --vlm-cloud-url, not both")
     cloud = args.vlm_site or cloud
-    launcher = Launcher(args.scene, args.listen, args.log_dir, replicas, cloud=cloud, secure=args.secure)
+    launcher = Launcher(args.scene, args.listen, args.log_dir, replicas, cloud=cloud, secure=args.secure,
+                        state_dir=args.state_dir)
     if launcher.pki is not None:
         print(f"secure profile: router on {launcher.listen} (mutual TLS, access control); certificates in "
               f"{launcher.pki.root}/\n  operators: --connect {launcher.connect} --config {launcher.pki.config('operator')}"
@@ -289,16 +298,40 @@ def cmd_vlm_use(args) -> int:
     with Client(args.connect, config=args.config) as client:
         current = client.get_one(keys.VLM_CONFIG)
         order = [s.strip() for s in args.order.split(",")] if args.order else current["order"]
+        check_sites(args.site, order, current)
         client.use_vlm(args.site, order)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:  # the put is fire-and-forget: confirm the planner took it
             now = client.get_one(keys.VLM_CONFIG)
             if now["active"] == args.site:
-                live = "" if args.site in now["live"] else f" (not live now: jobs fail over to {now['order'][1:]})"
-                print(f"planner VLM site: {now['active']}, then {' > '.join(now['order'][1:]) or 'none'}{live}")
+                rest = [s for s in now["order"] if s != args.site]
+                live = "" if args.site in now["live"] else f" (not live now: jobs fail over to {', '.join(rest) or 'none'})"
+                print(f"planner VLM site: {now['active']}, then {' > '.join(rest) or 'none'}{live}")
                 return 0
             time.sleep(0.2)
-    raise Timeout("unconfirmed", "the planner did not confirm the new VLM site within 10 s")
+    raise Timeout("unconfirmed", "the planner did not confirm the new VLM site within 10 s; in the secure profile "
+                  "the access rules may not allow this certificate to change the site (operators' may: --config "
+                  "<state dir>/pki/operator/zenoh.json5, docs/SECURITY.md)")
+
+
+def check_sites(site: str, order: list[str], config: dict) -> None:
+    """`vlm use SITE --order ...` refused (InputError, exit 2) unless SITE is live and each failover site is
+    live or already configured (a site restarting stays in the order); the message names the live ones.
+
+    >>> check_sites("mars", ["edge"], {"order": ["edge", "cloud"], "live": ["edge"]})
+    Traceback (most recent call last):
+    common.errors.InputError: no VLM site 'mars' is live; live: edge (`scott-dt vlm status` lists them)
+    """
+    live = config["live"]
+    more = config.get("live_count", len(live)) - len(live)
+    names = (", ".join(live) or "none") + (f" and {more:,} more" if more > 0 else "")
+    if site not in live:
+        raise InputError("unknown_site", f"no VLM site '{site}' is live; live: {names} (`scott-dt vlm status` "
+                                         f"lists them)")
+    unknown = [s for s in order if s not in live and s not in config["order"]]
+    if unknown:
+        raise InputError("unknown_site", f"no VLM site {', '.join(map(repr, unknown))} is live or configured "
+                                         f"for the failover order; live: {names}")
 
 
 def vlm_rows(client) -> tuple[dict, list[dict]]:
@@ -343,6 +376,7 @@ def cmd_ask(args) -> int:
     from common import schemas
 
     with Client(args.connect, config=args.config) as client:
+        t0 = time.perf_counter()
         handle = client.ask(args.scene, args.text)
         shown = []
 
@@ -358,12 +392,13 @@ def cmd_ask(args) -> int:
             msg = follow(client, handle, bar=not args.json)
         finally:
             sub.undeclare()
+        elapsed = time.perf_counter() - t0
     if args.json:
         print(json.dumps(schemas.jsonable(msg), indent=2))
     elif msg["state"] == "done":
         if not shown:
             print(f"understood: {msg['result']['request']['mapping']}")
-        _print_result(msg, 0.0, None)
+        _print_result(msg, elapsed, None)
     if msg["state"] != "done":
         raise from_reply_error(msg["error"])
     return 0

@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from client.cli import add_method_flags, add_point_flags, method_params, no_path
+from client.cli import add_method_flags, add_point_flags, load_map_arg, method_params, no_path, optimality
 from common import methods
 
 
@@ -25,7 +25,7 @@ def register(sub) -> None:
     gain.add_argument("--gain-db", type=float, help="the threshold in dB (converted with the map's normalization)")
     p.add_argument("--method", choices=methods.names("solver"), default=methods.DEFAULT)
     p.add_argument("--focus", metavar="FOCUS.json", help='focus areas {"areas": [{"center": [x, y], "radius": r}]}')
-    add_method_flags(p)
+    add_method_flags(p, "solver")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=cmd_solve)
 
@@ -43,20 +43,41 @@ def _map_argument(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_solve(args) -> int:
-    from common.dtmap import load_map, normalized_threshold
+    from common.dtmap import normalized_threshold
     from common.planners import PlanRequest, plan
 
-    gmap = load_map(args.map)
+    gmap = load_map_arg(args.map)
     G = normalized_threshold(gmap, args.gain, "norm") if args.gain is not None \
         else normalized_threshold(gmap, args.gain_db, "db")
     from common.focus import load_focus
     focus = tuple(load_focus(args.focus)) if args.focus else None
-    res = plan(gmap, args.method, PlanRequest(args.start, args.goal, G, focus=focus, params=method_params(args)))
+    params = method_params(args)
+    res = plan(gmap, args.method, PlanRequest(args.start, args.goal, G, focus=focus, params=params),
+               emit=progress_lines(args.method, params))
     if args.json:
         print(json.dumps(res.to_dict()))
     else:
         print(summary(res))
     return 0
+
+
+def progress_lines(method: str, params: dict):
+    """The planner's `emit` as lines on stderr: a search that runs past a second (counted from its first
+    message, after the kernels are loaded) says what it is doing (the incumbent, the bounds), at most every
+    few seconds (client/follow.py)."""
+    from client.follow import ProgressLines
+
+    budget = getattr(methods.method(method).parse(params), "time_limit", None)
+    label = method + (f" (time limit {budget:g} s)" if budget else "")
+    held: list = []  # made at the first message: the time before it went to loading kernels, not searching
+
+    def emit(part: str, msg: dict) -> None:
+        if part != "progress":
+            return
+        if not held:
+            held.append(ProgressLines(label, after_s=1.0))
+        held[0](msg)
+    return emit
 
 
 def summary(res) -> str:
@@ -66,9 +87,7 @@ def summary(res) -> str:
     else:
         lines.append(f"  length {res.length:.3f} m over {len(res.path)} waypoints, average gain {res.avg_gain:.3f}"
                      f", minimum {res.min_gain:.1f}")
-        lines.append(f"  feasible: {'yes' if res.feasible else 'no'}, optimal: "
-                     f"{ {True: 'yes (proven)', False: 'no', None: 'n/a'}[res.optimal] }"
-                     + (f", lower bound {res.lower_bound:.3f} m" if res.lower_bound is not None else ""))
+        lines.append(f"  feasible: {'yes' if res.feasible else 'no'}, optimal: {optimality(res.optimal, res.lower_bound)}")
         if res.reason:
             lines.append(f"  note: {res.reason}")
     if res.search_space["reduction"] > 0:
@@ -80,12 +99,12 @@ def summary(res) -> str:
 def cmd_cases(args) -> int:
     from client.cli import console_for_tables
     from client.tables import results_table
-    from common.dtmap import load_map
     from common.planners import PlanRequest, plan
     from common.scenarios import load_scenarios, render_scenarios_figure
 
-    gmap = load_map(args.map)
+    gmap = load_map_arg(args.map)
     scenarios = load_scenarios(args.scenarios).check_on(gmap)
+    warm_s = warm_up(gmap, scenarios[0]) if len(scenarios) else 0.0
     rows = [(s, [plan(gmap, m, PlanRequest(s.start, s.goal, s.threshold)) for m in methods.names("solver")])
             for s in scenarios]
     if args.json:
@@ -95,6 +114,20 @@ def cmd_cases(args) -> int:
         console_for_tables().print(results_table(f"{title} on '{gmap.name or args.map}'",
                                                  [(s.name, s.threshold, r.to_dict(), {}) for s, rs in rows
                                                   for r in rs]))
+        print(f"times without the one-off warm-up (compiled kernels loaded, the map's graph built): {warm_s:.2f} s")
     if args.figure:
         print(f"wrote {render_scenarios_figure(gmap, rows, args.figure)}")
     return 0
+
+
+def warm_up(gmap, scenario) -> float:
+    """Every solver-side method once on `scenario`, untimed, so that the first row's time is the search
+    alone (numba's kernels are loaded or compiled on their first call); the seconds it took."""
+    import time
+
+    from common.planners import PlanRequest, plan
+
+    t0 = time.perf_counter()
+    for m in methods.names("solver"):
+        plan(gmap, m, PlanRequest(scenario.start, scenario.goal, scenario.threshold))
+    return time.perf_counter() - t0

@@ -76,8 +76,9 @@ class Launcher:
         values = {**os.environ, **{v: os.environ.get(v) or str(free_port()) for s in SERVICES for v in s.free_ports}}
         page = next((s for s in SERVICES if s.page), None)  # the web view (services/web)
         self.web_url = page and http_url(*expand(page.launch_env[page.page], values).rpartition(":")[::2])
+        self.state_dir = Path(state_dir or self.log_dir.parent / "state")
         base = {**os.environ, **common_env(self.connect, scene), "PYTHONUNBUFFERED": "1",
-                "SCOTT_DT_STATE_DIR": str(state_dir or self.log_dir.parent / "state")}
+                "SCOTT_DT_STATE_DIR": str(self.state_dir)}
         self.children = [Child(ROUTER, ROUTER.name, {**base, "SCOTT_DT_LISTEN": listen, "SCOTT_DT_ROUTERS": "",
                                                        "SCOTT_DT_INSTANCE": ROUTER.name})]
         for spec in SERVICES:
@@ -266,7 +267,8 @@ def run_forever(launcher: Launcher) -> int:
     t0 = time.monotonic()
     with launcher:
         launcher.log(f"all {len(launcher.expected)} processes healthy in {time.monotonic() - t0:.1f} s; "
-                     f"router on {launcher.listen}, logs in {launcher.log_dir}/ (Ctrl-C stops)")
+                     f"router on {launcher.listen}, logs in {launcher.log_dir}/, state in {launcher.state_dir}/ "
+                     f"(Ctrl-C stops)")
         launcher.log(f"the twin in a browser: {launcher.web_url} (`scott-dt view` opens it)")
         seen = launcher.expected
         while not stop.wait(0.5):

@@ -229,3 +229,30 @@ def test_route_accounts_filler_detour_and_loops(lab):
 def test_remove_loops_keeps_a_legal_chain():
     cells, loops, cut = remove_loops([(0, 0), (1, 0), (2, 0), (2, 1), (1, 0), (0, 1), (0, 0), (1, 1)])
     assert cells == [(0, 0), (1, 1)] and loops == 2
+
+
+def test_progress_names_each_subtask_and_area_in_order(lab):
+    """Before each model call the run says which subtask and area it is on, and how far it is (issue 23)."""
+    from common.scott import plan_scott, replay
+
+    scot = {"strategy": "straight on", "reasoning": ["the direct route is short"]}
+    ask = replay({**scot, "waypoints": [{"x": -2.0, "y": -1.0, "explanation": "on the way"}]},
+                 {**scot, "areas": [{"x": -2.2, "y": -1.0, "explanation": "a"}, {"x": -1.7, "y": -1.0,
+                                                                                 "explanation": "b"}]},
+                 {**scot, "waypoints": [{"id": "p1", "explanation": "first"}]},
+                 {**scot, "waypoints": [{"id": "p1", "explanation": "first"}]})
+    seen = []
+    plan_scott(lab, (-2.5, -1.0), (-1.5, -1.0), 0.1, ask, {"n_areas": 2, "max_rounds": 0},
+               progress=lambda *p: seen.append(p))
+    assert [(s, m) for s, _, m in seen[:4]] == [
+        ("coarse", "subtask 1 of 3 (coarse): the coarse path, up to 24 waypoints"),
+        ("focus", "subtask 2 of 3 (focus): 2 focus areas along the coarse path"),
+        ("refine", "subtask 3 of 3 (refine): area 1 of 2"), ("refine", "subtask 3 of 3 (refine): area 2 of 2")]
+    fractions = [f for _, f, _ in seen]
+    assert fractions == sorted(fractions) and 0 <= fractions[0] and fractions[-1] < 1
+    focus_only = []
+    plan_scott(lab, (-2.5, -1.0), (-1.5, -1.0), 0.1,
+               replay({**scot, "waypoints": [{"x": -2.0, "y": -1.0, "explanation": "on the way"}]}, {**scot, "areas": [{"x": -2.2, "y": -1.0, "explanation": "a"}]}),
+               {"n_areas": 1, "max_rounds": 0}, until="focus", progress=lambda *p: focus_only.append(p))
+    assert [m for _, _, m in focus_only] == ["subtask 1 of 2 (coarse): the coarse path, up to 24 waypoints",
+                                             "subtask 2 of 2 (focus): 1 focus area along the coarse path"]

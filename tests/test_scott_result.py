@@ -86,7 +86,7 @@ def runs(monkeypatch, lab, answers=ANSWERS, focused_feasible=True) -> Runs:
                                     args=types.SimpleNamespace(vlm_timeout=5.0))
     r = Runs(planner)
 
-    def solve(ctx, msg):  # a solver's answer (A*'s path: the keys, not the search, are under test)
+    def solve(ctx, msg, *progress):  # a solver's answer (A*'s path: the keys, not the search, are under test)
         _, req, _ = schemas.plan_request_from_msg(msg)
         answer = dict(schemas.plan_result_msg(plan(lab, "astar", PlanRequest(req.start, req.goal, req.threshold,
                                                                                focus=req.focus)), lab, "s1"),

@@ -55,7 +55,9 @@ WALK_MARGIN = 0.005   # the table's horizon T: this much above the shortest feas
 HORIZON_GROWTH = 1.1  # ... and, with nothing below it, this factor more each time
 MAX_TABLE_BYTES = 2 << 30  # the surplus table's memory: past it, a smaller horizon
 TABLE_STATE_BYTES = 8 + 8  # its value, and a queue entry while it is built
-NG_FULL = f"ng-neighbourhoods reached {NG_MAX} waypoints before the relaxation became simple"
+NG_FULL = (f"optimality not proven: the lower-bound search kept revisiting waypoints after learning to avoid "
+           f"revisits near {NG_MAX} of them (its limit); a longer time_limit will not change that, focus areas "
+           f"or a coarser map (fewer waypoints) may")
 
 _EMPTY_F = np.empty(0)
 _EMPTY_I = np.zeros(0, np.int64)

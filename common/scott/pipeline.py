@@ -57,10 +57,13 @@ def run_scott(*args, **kwargs) -> dict:
 
 def plan_scott(gmap, start, goal, threshold, ask: Callable, params: ScottParams | dict | None = None, *,
                heatmap_png: bytes | Callable | None = None, should_stop: Callable[[], bool] | None = None,
-               emit: Callable[[str, dict], None] | None = None, until: str = "path") -> ScottResult:
+               emit: Callable[[str, dict], None] | None = None, until: str = "path",
+               progress: Callable[[str, float, str], None] | None = None) -> ScottResult:
     """Plan a wireless-aware path with SCoTT; returns a ScottResult: PlanResult's fields plus `scott`.
 
-    `emit(part, message)` is called with "coarse", "focus" and "path" as each subtask ends.
+    `emit(part, message)` is called with "coarse", "focus" and "path" as each subtask ends;
+    `progress(subtask, fraction, message)` before each step that asks the model (`fraction` of the run,
+    in [0, 1]; the message names the subtask and the area, see `_Run.tell`).
     `heatmap_png`: the image for image mode — a PNG, or `image(path) -> PNG` that draws start, goal
     and (for subtask 2) the coarse path [[x, y], ...] on the heatmap (`common.vlm_image.vlm_heatmap_png`).
     `until="focus"` stops after the focus areas (SCoTT-DP-WA* needs only those): the path is then
@@ -90,7 +93,7 @@ def plan_scott(gmap, start, goal, threshold, ask: Callable, params: ScottParams 
                heatmap_png, Ledger(ask, max_rounds=params.max_rounds, temperature=params.temperature,
                                    seed=None if params.seed < 0 else params.seed,
                                    should_stop=should_stop or (lambda: False)), emit or (lambda part, msg: None),
-               until=until)
+               until=until, progress=progress or (lambda subtask, fraction, message: None))
     if not component(gmap, start_cell)[goal_cell[1], goal_cell[0]]:
         run.errors.append({"subtask": "coarse", **InputError("unreachable", "goal unreachable from start").to_dict()})
     else:
@@ -113,6 +116,7 @@ class _Run:
     ledger: Ledger
     emit: Callable
     until: str = "path"
+    progress: Callable = lambda subtask, fraction, message: None
     errors: list = dataclasses.field(default_factory=list)
     coarse: dict | None = None
     coarse_route: Route | None = None
@@ -151,6 +155,14 @@ class _Run:
         if self.coarse is not None:
             self.emit("path", path_progress(self))
 
+    def tell(self, subtask: str, fraction: float, what: str) -> None:
+        """Progress before a step: 'subtask 3 of 3 (refine): area 2 of 4' — the subtasks this run has (two
+        when it stops at the focus areas), the fraction of the run done, what the model is asked."""
+        subtasks = ("coarse", "focus", "refine")
+        if subtask in subtasks:
+            what = f"subtask {subtasks.index(subtask) + 1} of {2 if self.until == 'focus' else 3} ({subtask}): {what}"
+        self.progress(subtask, fraction, what)
+
     def consult(self, subtask, messages, schema, rules, max_tokens, area=None, label=""):
         out = self.ledger.consult(subtask, messages, schema, rules, max_tokens=max_tokens, area=area, label=label)
         if out.value is None and out.error is None:
@@ -171,6 +183,7 @@ class _Run:
     # -- subtask 1 --------------------------------------------------------------------------------
     def run_coarse(self):
         gm, p = self.gmap, self.p
+        self.tell("coarse", 0.0, f"the coarse path, up to {p.max_coarse} waypoints")
         out = self.consult_map("coarse", lambda: coarse_messages(self.templates, gm, self.xy(self.start),
                                                                  self.xy(self.goal), self.G, p.max_coarse, self.grid,
                                                                  self.image()),
@@ -212,6 +225,7 @@ class _Run:
         gm, p = self.gmap, self.p
         summary, radius = coarse_summary(gm, self.coarse_route.cells, self.anchors, self.G), self.area_radius()
         drawn = [list(p) for p in spine(gm, self.coarse_route.cells, MARKED_POINTS)]
+        self.tell("focus", 0.5 if self.until == "focus" else 0.2, f"{p.n_areas} focus area{'s' * (p.n_areas != 1)} along the coarse path")
         out = self.consult_map("focus", lambda: focus_messages(self.templates, gm, self.xy(self.start),
                                                                self.xy(self.goal), self.G, p.n_areas, radius, summary,
                                                                self.grid, self.image(drawn)),
@@ -318,6 +332,10 @@ class _Run:
 
     def ask_area(self, order: int, area: Area, extra: list | None = None, label: str = ""):
         gm, p = self.gmap, self.p
+        if label:  # a G round: after every area's first answer
+            self.tell("refine", 0.85, f"{label}, area {order} of {len(self.areas)} again (the path misses G)")
+        else:
+            self.tell("refine", 0.35 + 0.5 * (order - 1) / len(self.areas), f"area {order} of {len(self.areas)}")
         ids, level = choices(gm, area, p.max_choices, self.current(self.refined).cells or [])
         entry, exit_, status = self.status(area)
         msgs = refine_messages(self.templates, gm, self.xy(self.start), self.xy(self.goal), self.G, area, order,
@@ -396,6 +414,7 @@ class _Run:
         if rt.cells is None or not self.areas:
             return
         chosen = {c for cells in self.sequence(self.refined) for c in cells}
+        self.tell("join", 0.95, "gain-aware joins between the chosen waypoints (no model call)")
         cells, self.joins = gain_joins(self.gmap, rt.cells, chosen, self.G, self.space(), self.ledger.should_stop)
         self.joined = cells if self.joins else None
 

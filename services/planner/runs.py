@@ -39,14 +39,15 @@ class Runs:
                                  f"method of services/planner/runs.py Runs")
 
     # -- solver-side methods ------------------------------------------------
-    def solve(self, ctx: JobContext, request: dict) -> tuple[dict, str, float]:
+    def solve(self, ctx: JobContext, request: dict, fraction: float = 0.1, what: str = "") -> tuple[dict, str, float]:
         """One solve on the pool's next instance (services/planner/solvers.py), with its answer's signature checked.
 
         Known-good instances first, at most UNKNOWN_TRIES others per job; an instance that gives no valid
         answer (none, an unsigned or forged answer or error) goes to the pool's quarantine and the job asks
         the next.  No instance to ask: wait up to --solver-wait for one.  A known-good instance that
         vanishes mid-solve twice (a request that kills solvers?): `no_solver`; silent for the whole
-        --solve-timeout: `timeout`.  A solver's signed error is the job's.  Only forged answers: `bad_solver`."""
+        --solve-timeout: `timeout`.  A solver's signed error is the job's.  Only forged answers: `bad_solver`.
+        `fraction` and `what` (default: the method's name): the job's progress while it solves."""
         p = self.p
         payload = schemas.encode(dict(request, job=ctx.id))
         context = signing.request_context(payload)
@@ -63,7 +64,7 @@ class Runs:
                 break
             good = p.solvers.is_good(instance)
             unknown += not good
-            ctx.progress("solve", 0.1, f"{request['method']} on solver {instance}")
+            ctx.progress("solve", fraction, f"{what or request['method']} on solver {instance}")
             t0 = time.perf_counter()
             key = keys.solve_instance(p.svc.scene, instance, request["method"])
             replies = get_replies(p.svc.session, key, payload=payload, timeout=p.args.solve_timeout,
@@ -124,8 +125,13 @@ class Runs:
             def png(path=None):  # start and goal marked, and subtask 2's coarse path
                 return self.heatmap_png(start, goal, path)
         ctx.progress("scott", 0.05, f"SCoTT on VLM site {site} ({'image' if png else 'text'} mode)")
+        top = 0.6 if until == "focus" else 0.95  # SCoTT-DP-WA*'s searches come after the focus areas
+
+        def progress(subtask: str, fraction: float, message: str) -> None:  # the run's fraction as the job's
+            ctx.progress(subtask, 0.05 + (top - 0.05) * fraction, f"SCoTT: {message}")  # the site may fail over
         result = plan_scott(gmap, request["start"], request["goal"], request["threshold"], ask, params,
-                            heatmap_png=png, should_stop=ctx.should_stop, emit=ctx.emit, until=until)
+                            heatmap_png=png, should_stop=ctx.should_stop, emit=ctx.emit, until=until,
+                            progress=progress)
         vlm = ask.report()
         failure = unanswered(vlm)
         if failure is not None:
@@ -165,14 +171,15 @@ class Runs:
         base = PlanRequest(tuple(request["start"]), tuple(request["goal"]), request["threshold"],
                            params={"time_limit": params.time_limit})
 
-        def dpwastar(req: PlanRequest) -> dict:
-            return self.solve(ctx, schemas.plan_request_msg("dpwastar", req, request["map_version"]))[0]
+        def dpwastar(req: PlanRequest, fraction: float = 0.8) -> dict:
+            what = "DP-WA* in the focus areas" if req.focus else "full DP-WA*"
+            return self.solve(ctx, schemas.plan_request_msg("dpwastar", req, request["map_version"]), fraction, what)[0]
 
-        full = dpwastar(base) if params.compare else None
+        full = dpwastar(base, 0.65) if params.compare else None
         focused, scale = self._in_focus(dpwastar, base, areas, params.widen)
         fallback = params.fallback and (focused is None or not focused["feasible"])
         if fallback and full is None:
-            full = dpwastar(base)
+            full = dpwastar(base, 0.9)
         result = ScottDPWAStarResult.on(full if fallback else focused, scott, fallback=fallback,
                                         widened=scale if focused is not None else None, scott_time_s=scott.time_s,
                                         focused=focused and _brief(focused), full_dpwastar=full and _brief(full))
