@@ -39,6 +39,11 @@ OBSTACLE_BGR = (255, 255, 255)
 # Path colours (BGR) chosen off the gain palette: magenta, black, white, cyan, violet, pink, grey, brown.
 PATH_BGR = ((255, 0, 255), (0, 0, 0), (255, 255, 255), (255, 255, 0),
             (211, 0, 148), (180, 105, 255), (128, 128, 128), (19, 69, 139))
+# Path n's line: (width factor, dash length in px at 800 px; 0 solid).  Colour, dash and width all differ,
+# and (paths 0-2, the usual A*, N-WA*, DP-WA*) each is narrower than the one before it, so paths that
+# overlap still show each other: the wider one around the narrower, a dashed one's casing between its dashes.
+PLAIN = (1.0, 0)  # a path given its colour but no style: one solid line (the VLM's coarse path, a drive's plan)
+PATH_STYLE = ((3.0, 0), (1.7, 12), (0.7, 0), (1.7, 5), (1.2, 0), (0.7, 12), (1.2, 5), (0.7, 0))
 # Start and goal markers (BGR), also off the gain palette: a magenta disc and a cyan diamond with a
 # black outline and their letter, labelled "start" and "goal" beside them on the map.
 START_BGR, GOAL_BGR, MARK_OUTLINE_BGR = (255, 0, 255), (255, 255, 0), (0, 0, 0)
@@ -57,6 +62,8 @@ class PathOverlay:
     points: list  # [[x, y], ...] metres
     label: str = ""
     color: tuple[int, int, int] | None = None  # BGR, like the image; None: next of PATH_BGR
+    style: int | None = None   # index into PATH_STYLE; None: PLAIN, or with no colour given its colour's index
+    note: str = ""             # legend lines under the label (length and average gain; a fallback)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,18 +147,14 @@ def render_heatmap(gmap: GainMap, *, width: int = 800, paths: Sequence[PathOverl
         plot[:, tick_u[(tick_u >= 0) & (tick_u < f.plot_width)]] //= 2
         plot[tick_v[(tick_v >= 0) & (tick_v < f.plot_height)], :] //= 2
 
-    if focus:
-        layer = plot.copy()
-        for a in focus:
-            cv2.circle(layer, *_circle(f, a.x, a.y, a.radius * f.px_per_m), (255, 255, 255), -1, cv2.LINE_AA, SHIFT)
-        cv2.addWeighted(layer, 0.3, plot, 0.7, 0, dst=plot)
-        for a in focus:
-            cv2.circle(plot, *_circle(f, a.x, a.y, a.radius * f.px_per_m), (0, 0, 0), max(1, round(2 * k)),
-                       cv2.LINE_AA, SHIFT)
+    for a in focus:  # outlines only: a tint would shift the gain colours inside (1.0 reading as 0.9)
+        centre, radius = _circle(f, a.x, a.y, a.radius * f.px_per_m)
+        cv2.circle(plot, centre, radius, (255, 255, 255), max(3, round(5 * k)), cv2.LINE_AA, SHIFT)
+        cv2.circle(plot, centre, radius, (0, 0, 0), max(1, round(2 * k)), cv2.LINE_AA, SHIFT)
 
-    for o in overlays:  # on the plot's view: a path is cut at the map's edge (a focus crop's too)
-        uv = np.stack(f.world_to_pixel(o.points[:, 0], o.points[:, 1]), -1) - (f.left, f.top)
-        _draw_path(plot, uv, o.color, k)
+    # on the plot's view: a path is cut at the map's edge (a focus crop's too)
+    _draw_paths(plot, [(np.stack(f.world_to_pixel(o.points[:, 0], o.points[:, 1]), -1) - (f.left, f.top),
+                        o.color, o.style) for o in overlays], k)
     cv2.rectangle(img, (f.left - 1, f.top - 1), (f.left + f.plot_width, f.top + f.plot_height), INK, 1)
     marks = [(kind, f.world_to_pixel(*p)) for kind, p in (("start", start), ("goal", goal)) if p is not None]
     for kind, uv in marks:  # over the frame, so a marker at the map's edge stays whole
@@ -168,10 +171,61 @@ def render_heatmap(gmap: GainMap, *, width: int = 800, paths: Sequence[PathOverl
 
 
 def overlays_from_results(results: list[dict]) -> list[PathOverlay]:
-    """Planner results ({"method", "path", ...}) as overlays; colours follow list position, so a
-    method keeps its colour when another one found no path."""
-    return [PathOverlay(r["path"], r.get("method", ""), PATH_BGR[n % len(PATH_BGR)])
+    """Planner results ({"method", "path", ...}) as overlays; colours and styles follow list position,
+    so a method keeps its look when another one found no path.  The legend's second line gives the
+    path's length and average gain; a SCoTT run that fell back to full DP-WA* is marked as the fallback.
+
+    >>> o = overlays_from_results([{"method": "astar", "path": None},
+    ...     {"method": "scott-dpwastar", "path": [[0, 0], [1, 0]], "length": 1.0, "avg_gain": 0.7, "fallback": True}])
+    >>> [(x.label, x.note, x.style) for x in o]
+    [('scott-dpwastar', "fallback: DP-WA*'s\\n1.00 m, gain 0.70", 1)]
+    """
+    return [PathOverlay(r["path"], r.get("method", ""), PATH_BGR[n % len(PATH_BGR)], n, path_note(r))
             for n, r in enumerate(results) if r.get("path")]
+
+
+def path_note(result: dict) -> str:
+    """A path's legend lines under its name: "fallback: DP-WA*'s" where SCoTT fell back to full
+    DP-WA*'s path, then the path's length and average gain.
+
+    >>> path_note({"length": 7.123, "avg_gain": 0.7}), path_note({})
+    ('7.12 m, gain 0.70', '')
+    """
+    numbers = [f"{result['length']:.2f} m"] if result.get("length") is not None else []
+    numbers += [f"gain {result['avg_gain']:.2f}"] if result.get("avg_gain") is not None else []
+    lines = ["fallback: DP-WA*'s"] * bool(result.get("fallback")) + [", ".join(numbers)] * bool(numbers)
+    return "\n".join(lines)
+
+
+def render_grid(gmap: GainMap, panels: Sequence[dict], *, width: int = 640) -> np.ndarray:
+    """Several maps of one gain map as a grid that reads at column width: each panel a
+    `render_heatmap` of `width` px without a colour bar (its keyword arguments in `panels`), and one
+    legend (the colour bar, the panels' path names, and the first panel's focus, start and goal) in the
+    cell after them.
+
+    >>> from common.dtmap import default_gainmap
+    >>> render_grid(default_gainmap("lab"), [{"title": "a"}, {"title": "b"}, {"title": "c"}], width=400).shape
+    (856, 800, 3)
+    """
+    if not panels:
+        raise InputError("bad_render", "no panel to draw")
+    imgs = [render_heatmap(gmap, width=width, legend=False, **p) for p in panels]
+    first, paths = panels[0], {}  # every panel's path names, once each, without the per-panel numbers
+    for p in panels:
+        for o in _check_paths(p.get("paths", ())):
+            paths.setdefault(o.label, dataclasses.replace(o, note=""))
+    paths = list(paths.values())
+    cols = math.ceil(math.sqrt(len(imgs) + 1))
+    rows = math.ceil((len(imgs) + 1) / cols)
+    h = max(i.shape[0] for i in imgs)
+    k = _size(width)
+    legend = np.full((h, width, 3), 255, np.uint8)
+    frame = HeatmapFrame(width, h, 0, round(36 * k), 0, 0, 1.0, 0.0, 0.0)
+    _draw_legend(legend, frame, paths, bool(first.get("focus")), first.get("start") is not None,
+                 first.get("goal") is not None, k)
+    cells = [np.pad(i, ((0, h - i.shape[0]), (0, 0), (0, 0)), constant_values=255) for i in imgs] + [legend]
+    cells += [np.full_like(legend, 255)] * (rows * cols - len(cells))
+    return np.vstack([np.hstack(cells[r * cols:(r + 1) * cols]) for r in range(rows)])
 
 
 def encode_png(img: np.ndarray) -> bytes:
@@ -198,11 +252,12 @@ def _check_paths(paths) -> list[PathOverlay]:
             pts = color = np.empty(0)
         if pts.ndim != 2 or pts.shape[1:] != (2,) or len(pts) == 0 or not np.isfinite(pts).all():
             raise InputError("bad_render", f"path '{o.label}' must be a non-empty list of finite [x, y] points")
+        style = int(o.style) % len(PATH_STYLE) if o.style is not None else n if color is None else None
         if color is None:
             color, n = PATH_BGR[n % len(PATH_BGR)], n + 1
         elif color.shape != (3,) or not ((0 <= color) & (color <= 255)).all():
             raise InputError("bad_render", f"path '{o.label}' colour must be three values (BGR) in [0, 255]")
-        out.append(PathOverlay(pts, o.label, tuple(int(c) for c in color)))
+        out.append(PathOverlay(pts, o.label, tuple(int(c) for c in color), style, o.note))
     return out
 
 
@@ -244,15 +299,35 @@ def _circle(f: HeatmapFrame, x, y, radius_px):
     return _fixed((u - f.left, v - f.top)), int(round(radius_px * (1 << SHIFT)))
 
 
-def _draw_path(img, uv: np.ndarray, color, k: float):
-    """A polyline through (N, 2) pixel points; a contrasting casing keeps every path colour
-    visible on every gain colour."""
-    pts = np.round(uv * (1 << SHIFT)).astype(np.int32)
-    casing = (255, 255, 255) if sum(color) < 200 else (0, 0, 0)
-    for c, thick in ((casing, max(3, round(6 * k))), (color, max(1, round(3 * k)))):
-        cv2.polylines(img, [pts], False, c, thick, cv2.LINE_AA, SHIFT)
-        if len(pts) == 1:
-            cv2.circle(img, tuple(int(q) for q in pts[0]), (thick << SHIFT) // 2, c, -1, cv2.LINE_AA, SHIFT)
+def _draw_paths(img, lines, k: float):
+    """Polylines (uv (N, 2) pixel points, colour, PATH_STYLE index or None: PLAIN): every casing first, then every
+    colour over them, so where paths overlap the narrower later ones lie inside the wider earlier
+    ones and all stay visible; the contrasting casing keeps a path visible on every gain colour and
+    shows between a dashed path's dashes."""
+    layers = []
+    for uv, color, style in lines:
+        width, dash = PLAIN if style is None else PATH_STYLE[style]
+        inner = max(1, round(3 * width * k))
+        layers.append((0, (255, 255, 255) if sum(color) < 200 else (0, 0, 0), inner + max(2, round(2 * k)), [uv]))
+        layers.append((1, color, inner, _dashes(uv, dash * k)))
+    for _, c, thick, pieces in sorted(layers, key=lambda layer: layer[0]):  # stable: casings in path order
+        for piece in pieces:
+            pts = np.round(piece * (1 << SHIFT)).astype(np.int32)
+            cv2.polylines(img, [pts], False, c, thick, cv2.LINE_AA, SHIFT)
+            if len(pts) == 1:
+                cv2.circle(img, tuple(int(q) for q in pts[0]), (thick << SHIFT) // 2, c, -1, cv2.LINE_AA, SHIFT)
+
+
+def _dashes(uv: np.ndarray, dash: float) -> list[np.ndarray]:
+    """The polyline cut into dashes of `dash` px with equal gaps (the whole line when dash is 0)."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(uv, axis=0).T))])
+    if dash <= 0 or s[-1] <= dash:
+        return [uv]
+    out = []
+    for a in np.arange(0.0, s[-1], 2 * dash):
+        t = np.concatenate([[a], s[(s > a) & (s < a + dash)], [min(a + dash, s[-1])]])
+        out.append(np.stack([np.interp(t, s, uv[:, 0]), np.interp(t, s, uv[:, 1])], -1))
+    return out
 
 
 def _draw_marker(img, uv, kind: str, k: float, size: float = 1.0):
@@ -339,12 +414,19 @@ def _draw_legend(img, f: HeatmapFrame, overlays, focus: bool, start: bool, goal:
 
     entries = [("path", o) for o in overlays if o.label]
     entries += [("focus", None)] * focus + [("mark", "start")] * start + [("mark", "goal")] * goal
-    max_w = f.width - x_text - round(4 * k)
-    for kind, what in entries[:LEGEND_ENTRIES]:
+    max_w, end = f.width - x_text - round(4 * k), f.height - round(4 * k)
+    for kind, what in entries:
         mid = y + row / 2
+        if y + row > end:  # no room left below the map
+            break
         if kind == "path":
-            _draw_path(img, np.array([[x0, mid], [x0 + swatch, mid]]), what.color, k)
+            _draw_paths(img, [(np.array([[x0, mid], [x0 + swatch, mid]]), what.color, what.style)], k)
             text = what.label
+            for line in what.note.splitlines():
+                if y + round(0.8 * row) + row > end:
+                    break
+                y += round(0.8 * row)
+                _text(img, _fit(line, max_w, 0.85 * scale, thick), (x_text, y + row / 2), 0.85 * scale, thick)
         elif kind == "focus":
             c = (x0 + swatch // 2, int(mid))
             cv2.circle(img, c, round(8 * k), (0, 0, 0), max(1, round(2 * k)), cv2.LINE_AA)

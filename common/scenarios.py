@@ -192,7 +192,7 @@ def _no_unknown(d: dict, known: set, where: str) -> None:
 
 
 def render_scenarios_figure(gmap, rows, out: str | Path, width: int = 640) -> Path:
-    """One PNG at `out` with every scenario's map and paths side by side.
+    """One PNG at `out` with every scenario's map and paths in a grid, one legend (common.render.render_grid).
 
     rows: (Scenario, results) pairs, results being PlanResults or their dicts.
 
@@ -206,19 +206,14 @@ def render_scenarios_figure(gmap, rows, out: str | Path, width: int = 640) -> Pa
     ...     out.name, cv2.imread(str(out)).shape[1]
     ('cases.png', 1280)
     """
-    import numpy as np
+    from common.render import overlays_from_results, render_grid, save_png
 
-    from common.render import overlays_from_results, render_heatmap, save_png
-
-    panels = []
-    for s, results in rows:
-        dicts = [r if isinstance(r, dict) else r.to_dict() for r in results]
-        panels.append(render_heatmap(gmap, width=width, paths=overlays_from_results(dicts),
-                                     start=s.start, goal=s.goal, title=s.label))
-    if not panels:
+    if not rows:
         raise InputError("bad_scenarios", "no scenario to draw")
-    height = max(p.shape[0] for p in panels)  # equal widths; pad shorter panels with white below
-    image = np.hstack([np.pad(p, ((0, height - p.shape[0]), (0, 0), (0, 0)), constant_values=255) for p in panels])
+    image = render_grid(gmap, [{"paths": overlays_from_results([r if isinstance(r, dict) else r.to_dict()
+                                                                 for r in results]),
+                                "start": s.start, "goal": s.goal, "title": s.label} for s, results in rows],
+                        width=width)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     return save_png(image, out)

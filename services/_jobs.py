@@ -345,7 +345,8 @@ class JobStore:
         put_msg(self.svc.session, self.key(job, part), msg)
 
     def progress(self, job: Job, stage: str, fraction: float, message: str = "") -> None:
-        self.set_part(job, "progress", schemas.progress(job.id, job.state, stage, fraction, message))
+        msg = schemas.progress(job.id, job.state, stage, fraction, message)
+        self.set_part(job, "progress", dict(msg, method=job.kind))  # what runs: a running job's method
 
     def handle(self, job: Job) -> dict:
         msg = schemas.job_handle(job.id, job.kind, job.state,

@@ -130,14 +130,51 @@ def test_paths_get_distinct_colours_and_legend_entries():
         PathOverlay(p.points, "") for p in paths])).any()  # labels appear in the legend
 
 
-def test_focus_area_is_semi_transparent():
+def test_focus_area_is_an_outline_that_keeps_the_colours():
     gmap = ramp_map(ny=7)
     base = render_heatmap(gmap, axes=False)
     img = render_heatmap(gmap, axes=False, focus=[FocusArea(0.5, 3.5, 0.8)])
     f = heatmap_frame(gmap, axes=False)
-    inside, outside = np.array(pixel(img, f, 0.5, 3.5)), np.array(pixel(base, f, 0.5, 3.5))
-    assert (inside >= outside).all() and (inside > outside).any() and (inside < 255).any()
+    for x, y in ((0.5, 3.5), (0.2, 3.2), (0.9, 3.7)):  # inside the disc: the gain colour itself, untinted
+        assert pixel(img, f, x, y) == pixel(base, f, x, y)
+    assert pixel(img, f, 0.5 + 0.8, 3.5) == (0, 0, 0)  # the outline
     assert pixel(img, f, 3.5, 3.5) == pixel(base, f, 3.5, 3.5)
+
+
+def test_overlapping_paths_stay_distinct():
+    """N-WA* (black, dashed) and DP-WA* (white, thinner) on the same pixels: both remain visible."""
+    gmap = GainMap(0.1, (0.0, 0.0), np.full((40, 60), 0.5))
+    line = [[0.5, 2.0], [5.5, 2.0]]
+    results = [{"method": "astar", "path": None}, {"method": "nwastar", "path": line},
+               {"method": "dpwastar", "path": line}]
+    f = heatmap_frame(gmap, axes=False, legend=False)
+    u0, u1 = (int(round(float(f.world_to_pixel(x, 0)[0]))) for x in (1.0, 5.0))
+    v = int(round(float(f.world_to_pixel(0, 2.0)[1])))
+
+    def along(n, dv=0):
+        img = render_heatmap(gmap, paths=overlays_from_results(n), axes=False, legend=False)
+        return (img[v + dv, u0:u1] < 60).all(-1), (img[v + dv, u0:u1] > 150).all(-1)  # dark, light
+    black, white = along(results)
+    assert white.all()                                   # DP-WA*'s white core on top, the whole way
+    black_edge, white_edge = along(results, 3)
+    assert black_edge.sum() > 20 and white_edge.sum() > 20  # beside it N-WA*'s dashes and its casing between
+    nw_black, nw_white = along(results[:2])
+    assert nw_black.sum() > 20 and nw_white.sum() > 20      # N-WA* alone: black dashes, white core between
+
+
+def test_legend_gives_length_gain_and_fallback():
+    gmap = ramp_map(ny=20)
+    results = [{"method": "scott-dpwastar", "path": [[0, 3], [3, 3]], "length": 3.0, "avg_gain": 0.55,
+                "fallback": True}]
+    o = overlays_from_results(results)
+    assert o[0].note.splitlines() == ["fallback: DP-WA*'s", "3.00 m, gain 0.55"]
+    with_note = render_heatmap(gmap, paths=o)
+    without = render_heatmap(gmap, paths=[PathOverlay(o[0].points, o[0].label, o[0].color)])
+    f = heatmap_frame(gmap)
+    legend = np.s_[:, f.left + f.plot_width + 1:]
+    # the notes add two lines of ink under the label in the legend column
+    ink = lambda im: ((im[legend] < 128).all(-1)).any(1)
+    assert ink(with_note).sum() > ink(without).sum() + 10
 
 
 def test_round_trip_pixel_world():

@@ -120,13 +120,13 @@ def test_unknown_names_and_points_off_the_map(tmp_path):
     assert e.value.code == "off_map" and e.value.message.startswith("scenario 'far': goal (9, 9) is off the map")
 
 
-def test_one_figure_with_every_scenario_side_by_side(tmp_path):
+def test_one_figure_with_every_scenario_in_a_grid(tmp_path):
     gmap = default_gainmap("lab")
     rows = [(s, [plan(gmap, "astar", PlanRequest(s.start, s.goal, s.threshold))]) for s in PAPER_SCENARIOS]
     out = tmp_path / "out" / "cases.png"
     assert render_scenarios_figure(gmap, rows, out, width=400) == out
     img = cv2.imread(str(out))
-    assert img.shape[1] == 3 * 400 and img.shape[0] > 400
+    assert img.shape[1] == 2 * 400 and img.shape[0] > 2 * 400  # 2 x 2: three maps and the legend
     assert [p.name for p in tmp_path.rglob("*") if p.is_file()] == ["cases.png"]   # the file named, nothing else
     with pytest.raises(InputError):
         render_scenarios_figure(gmap, [], tmp_path / "empty.png")

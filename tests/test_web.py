@@ -396,3 +396,29 @@ def test_scott_dt_view_without_a_system_says_so_with_the_unavailable_exit_code()
     done = subprocess.run([sys.executable, "-m", "client.cli", "view", "--connect", "tcp/127.0.0.1:9", "--no-browser"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 3 and "cannot reach a Zenoh router" in done.stderr
+
+
+def test_static_mode_has_the_hello_and_the_state_without_the_event_stream(web):
+    """`/?static`: the page, drawn from one /api/hello and one /api/state (a headless screenshot)."""
+    port, _, hub, read_only = web
+    status, headers, body = call(port, "GET", "/?static")
+    assert status == 200 and headers["Content-Type"].startswith("text/html") and b"?static" in body
+    status, _, body = call(port, "GET", "/api/hello")
+    assert status == 200 and json.loads(body)["read_only"] is read_only and json.loads(body)["scene"] == "lab"
+    hub.update("on_job", "a", "progress", {"state": "running", "method": "scott-dpwastar"})
+    state = json.loads(call(port, "GET", "/api/state")[2])
+    assert state["jobs"] == [["a", {"progress": {"state": "running", "method": "scott-dpwastar"}}]]
+    app = call(port, "GET", "/app.js")[2]
+    assert b'has("static")) loadStatic(); else connect();' in app   # no EventSource in static mode
+    assert call(port, "GET", "/api/hello", ctype=None)[0] == 200
+    assert call(port, "GET", "/api/nothing")[0] == 404
+
+
+def test_a_running_jobs_progress_names_its_method():
+    """The page lists a running SCoTT job by its method: the job store puts it in every progress."""
+    from services._jobs import JobStore
+    got = []
+    store = types.SimpleNamespace(set_part=lambda job, part, msg: got.append((part, msg)))
+    JobStore.progress(store, types.SimpleNamespace(id="j1", state="running", kind="scott-dpwastar"), "scott", 0.05,
+                      "SCoTT on VLM site edge")
+    assert got[0][0] == "progress" and got[0][1]["method"] == "scott-dpwastar" and got[0][1]["fraction"] == 0.05

@@ -85,12 +85,13 @@ def captions(records: list[dict]) -> list[str]:
 
 
 def drawn_paths(gmap, records: list[dict]) -> list[dict]:
-    """The overlays of a scenario's figure: each record's stored cells in metres, with its (legend) label.
+    """The overlays of a scenario's figure: each record's stored cells in metres, with its (legend) label,
+    length and average gain (the label marks a fallback).
 
     >>> from common.dtmap import default_gainmap
     >>> drawn_paths(default_gainmap("lab"), [{"method": "astar", "result": {"cells": [[10, 9], [11, 9]]}},
     ...                                      {"method": "scott", "result": None}])
-    [{'method': 'A*', 'path': [[-2.365, -1.0], [-2.255, -1.0]]}]
+    [{'method': 'A*', 'path': [[-2.365, -1.0], [-2.255, -1.0]], 'length': None, 'avg_gain': None}]
     """
     out = []
     for r in records:
@@ -99,7 +100,8 @@ def drawn_paths(gmap, records: list[dict]) -> list[dict]:
             ij = np.array([[int(c[0]), int(c[1])] for c in cells])
             points = gmap.position(ij[:, 0], ij[:, 1])
             out.append({"method": path_label(r, short=True),
-                        "path": [[round(float(x), 6), round(float(y), 6)] for x, y in points]})
+                        "path": [[round(float(x), 6), round(float(y), 6)] for x, y in points],
+                        "length": r["result"].get("length"), "avg_gain": r["result"].get("avg_gain")})
     return out
 
 
@@ -123,14 +125,18 @@ def with_caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
 
 
 def paths_figure(gmap, scenario, records: list[dict], out: Path, width: int = 800) -> Path:
-    """Every method's path of one scenario over the heatmap, with the first SCoTT run's focus areas."""
+    """Every method's path of one scenario over the heatmap, with the first SCoTT run's focus areas:
+    the PNG at `out`, PDF and SVG (vector, common/evaluation/vector.py) beside it."""
+    from common.evaluation.vector import map_figure, save_vector
     from common.render import overlays_from_results, render_heatmap, save_png
 
     results = [r.get("result") for r in records]
     focus = next((focus_of(r) for r in results if focus_of(r)), [])
-    img = render_heatmap(gmap, width=width, paths=overlays_from_results(drawn_paths(gmap, records)), focus=focus,
-                         start=scenario.start, goal=scenario.goal, title=scenario.label)
-    return save_png(with_caption(img, captions(records)), out)
+    marks = dict(paths=overlays_from_results(drawn_paths(gmap, records)), focus=focus, start=scenario.start,
+                 goal=scenario.goal, title=scenario.label)
+    out = save_png(with_caption(render_heatmap(gmap, width=width, **marks), captions(records)), out)
+    save_vector(map_figure(gmap, **marks), out)
+    return out
 
 
 def drive_figure(gmap, scenario, record: dict, out: Path, width: int = 800) -> Path:
@@ -148,36 +154,61 @@ def drive_figure(gmap, scenario, record: dict, out: Path, width: int = 800) -> P
 
 def bar_series(report: dict) -> list[dict]:
     """The bar chart's series: one per Table I row (its label), SCoTT-DP-WA*'s fallbacks as their own
-    series; means over the runs that meet G, with their spread (0 where one run); where no run of a
-    row meets G, its runs' own numbers under `misses` (drawn hatched, never as a mean that meets G).
+    series (`fallback`: drawn grey and hatched); means over the runs that meet G, with their spread
+    (0 where one run); where no run of a row meets G, its runs' own numbers under `misses` (drawn
+    hatched, never as a mean that meets G); under `failed` how many of the row's runs are in no bar's
+    mean (no path meeting G, a wall hit, an error), of how many.
 
     >>> t = {"scenario": "path1", "label": "SCoTT-DP-WA*", "avg_gain": (None, None), "length": (None, None),
-    ...      "fallback": {"avg_gain": (0.75, None), "length": (10.2, None)}}
-    >>> [(s["label"], s["length"]) for s in bar_series({"table1": [t]})]
-    [('SCoTT-DP-WA*', {}), ("SCoTT-DP-WA* fallback: full DP-WA*'s path", {0: (10.2, 0.0)})]
-    >>> bar_series({"table1": [{"scenario": "path1", "label": "A*", "meets": 0, "avg_gain": (None, None),
+    ...      "runs": 1, "n": 0, "meets": 0, "fallback": {"avg_gain": (0.75, None), "length": (10.2, None), "n": 1, "meets": 1}}
+    >>> [(s["label"], s["length"], s["fallback"], s["failed"]) for s in bar_series({"table1": [t]})]
+    [('SCoTT-DP-WA*', {}, False, {}), ("SCoTT-DP-WA* fallback: full DP-WA*'s path", {0: (10.2, 0.0)}, True, {})]
+    >>> bar_series({"table1": [{"scenario": "path1", "label": "A*", "meets": 0, "runs": 2, "avg_gain": (None, None),
     ...                         "length": (None, None), "all_gain": (0.31, None), "all_length": (7.5, None)}]})[0]
-    {'label': 'A*', 'avg_gain': {}, 'length': {}, 'misses': {'avg_gain': {0: (0.31, 0.0)}, 'length': {0: (7.5, 0.0)}}}
+    {'label': 'A*', 'avg_gain': {}, 'length': {}, 'misses': {'avg_gain': {0: (0.31, 0.0)}, 'length': {0: (7.5, 0.0)}}, \
+'fallback': False, 'failed': {0: (2, 2)}}
     """
     scenarios = list(dict.fromkeys(t["scenario"] for t in report["table1"]))
     series: dict[str, dict] = {}
     for t in report["table1"]:
-        parts = [(t["label"], t)] + ([(f"{t['label']} fallback: full DP-WA*'s path", t["fallback"])]
-                                     if t.get("fallback") else [])
-        for name, part in parts:
-            s = series.setdefault(name, {"label": name, "avg_gain": {}, "length": {}, "misses": {}})
+        fell = t.get("fallback")
+        parts = [(t["label"], t, False)] + ([(f"{t['label']} fallback: full DP-WA*'s path", fell, True)]
+                                            if fell else [])
+        for name, part, fallback in parts:
+            s = series.setdefault(name, {"label": name, "avg_gain": {}, "length": {}, "misses": {},
+                                         "fallback": fallback, "failed": {}})
+            i = scenarios.index(t["scenario"])
+            runs = part.get("n", part.get("runs", 0))  # n: the part's own runs (a fallback's apart)
+            if runs - (part.get("meets") or 0) > 0:
+                s["failed"][i] = (runs - (part.get("meets") or 0), runs)
             for key, mine in (("avg_gain", "all_gain"), ("length", "all_length")):
                 mean, spread = part[key]
                 if mean is not None:
-                    s[key][scenarios.index(t["scenario"])] = (mean, spread or 0.0)
+                    s[key][i] = (mean, spread or 0.0)
                 elif not part.get("meets") and (part.get(mine) or (None,))[0] is not None:
-                    s["misses"].setdefault(key, {})[scenarios.index(t["scenario"])] = \
-                        (part[mine][0], part[mine][1] or 0.0)
+                    s["misses"].setdefault(key, {})[i] = (part[mine][0], part[mine][1] or 0.0)
     return list(series.values())
 
 
+FAILED_NOTE = ("k/N: k of the N runs are in no mean (no path meeting G, a wall hit or an error); "
+               "hatched: no run met G, the runs' own numbers; grey: the fallback's full DP-WA* path")
+
+
 def bars_figure(report: dict, out: Path) -> Path:
-    """Average gain and length per method and scenario (runs meeting G), spread bars, G dashed."""
+    """Average gain and length per method and scenario (runs meeting G), spread bars, G dashed; the
+    legend under the axes; written as PNG and, beside it, PDF and SVG (vector)."""
+    from common.evaluation.vector import save_vector
+
+    fig = bars_chart(report)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    save_vector(fig, out)
+    return out
+
+
+def bars_chart(report: dict):
+    """The bar chart as a matplotlib Figure (bars_figure writes it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -185,31 +216,37 @@ def bars_figure(report: dict, out: Path) -> Path:
 
     scenarios = list(dict.fromkeys(t["scenario"] for t in report["table1"]))
     series = bar_series(report)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), dpi=120)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), dpi=120)
     w = 0.8 / max(1, len(series))
     for ax, (key, name) in zip(axes, (("avg_gain", "average path gain (runs meeting G)"),
                                       ("length", "path length (m) (runs meeting G)"))):
         for k, s in enumerate(series):
             colour = f"C{k % 10}"
-            for points, style in ((sorted(s[key].items()), {"label": s["label"]}),
+            own = {"color": "0.75", "hatch": "xx", "edgecolor": colour} if s["fallback"] else {"color": colour}
+            for points, style in ((sorted(s[key].items()), {"label": s["label"], **own}),
                                   (sorted(s["misses"].get(key, {}).items()),
                                    {"hatch": "//", "fill": False, "edgecolor": colour,
                                     "label": None if s[key] else f"{s['label']} (misses G)"})):
                 if points:
                     xs = [i + (k - (len(series) - 1) / 2) * w for i, _ in points]
-                    ax.bar(xs, [m for _, (m, _) in points], w, yerr=[e for _, (_, e) in points], capsize=2,
-                           color=colour, **style)
+                    ax.bar(xs, [m for _, (m, _) in points], w, yerr=[e for _, (_, e) in points], capsize=2, **style)
+            for i, (failed, runs) in sorted(s["failed"].items()):
+                x = i + (k - (len(series) - 1) / 2) * w
+                top = max([m + e for m, e in (s[key].get(i, (0, 0)), s["misses"].get(key, {}).get(i, (0, 0)))])
+                ax.annotate(f"{failed}/{runs}", (x, top), ha="center", va="bottom", fontsize=6, color="0.3",
+                            gid="failed")
         ax.set_xticks(range(len(scenarios)), scenarios)
         ax.set_ylabel(name)
         ax.grid(axis="y", alpha=0.3)
     for i, s in enumerate(scenarios):
         G = report.get("thresholds", {}).get(s)
         if G is not None:
-            axes[0].hlines(G, i - 0.45, i + 0.45, colors="k", linestyles="dashed", linewidth=1)
-    axes[0].legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+            axes[0].hlines(G, i - 0.45, i + 0.45, colors="k", linestyles="dashed", linewidth=1,
+                           label="G" if i == 0 else None)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.03), ncol=min(4, max(1, len(labels))),
+               fontsize=7, frameon=False)
+    fig.text(0.5, 0.005, FAILED_NOTE, ha="center", va="bottom", fontsize=6, color="0.3")
+    rows = -(-len(labels) // 4)
+    fig.tight_layout(rect=(0, 0.07 + 0.045 * rows, 1, 1))  # the legend below the axes, never over the bars
+    return fig

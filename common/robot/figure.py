@@ -3,7 +3,10 @@
 Top: the gain map (common.render) with the planned path, the executed (true) trajectory,
 optionally the robot's estimate, start, goal and a red cross at every collision.  Below:
 g along the executed trajectory against time (sampled at GAIN_HZ, each sample in its
-gain colour), with the threshold G, the planned path's average and the experienced average.
+gain colour), with the threshold G (drawn last, thin, so it shows where an average equals it),
+the planned path's average and the experienced (time) average, each in its own style; the line
+under the panel names each number (the executed path's waypoint average is the planners' measure
+over the waypoints driven through, comparable to the planned path's).
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ PLANNED_BGR = (255, 0, 255)    # magenta, as the heatmap's first path
 EXECUTED_BGR = (0, 0, 0)       # black, cased in white
 ESTIMATED_BGR = (128, 128, 128)
 COLLISION_BGR = (0, 0, 230)
-THRESHOLD_BGR = (120, 120, 120)
+THRESHOLD_BGR = (60, 60, 60)   # dark grey, thin, drawn over the averages
+EXPERIENCED_BGR = (139, 69, 19)  # dark blue, dotted: not the executed trajectory's black
 
 
 def render_drive(gmap: GainMap, planned, result: DriveResult, *, width: int = 800, title: str | None = None,
@@ -31,7 +35,7 @@ def render_drive(gmap: GainMap, planned, result: DriveResult, *, width: int = 80
     >>> r = DriveResult("r", True, "", "", 2.0, 0.1, 20.0, 0.0, [], 0.0, 0.0, 0.1, 1.0, 1.0,
     ...                 [[0, 0.5, 1.0, 0], [2, 1.5, 1.0, 0]], [], [[0, 0.6], [2, 0.6]], 0.6, 0.6, 0.6, 0.5, {})
     >>> render_drive(g, [[0.5, 1.0], [1.5, 1.0]], r, width=400).shape
-    (544, 400, 3)
+    (559, 400, 3)
     """
     traj = np.asarray(result.trajectory, float).reshape(-1, 4)
     planned = np.asarray(planned, float)
@@ -56,7 +60,7 @@ def render_drive(gmap: GainMap, planned, result: DriveResult, *, width: int = 80
 def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: float) -> np.ndarray:
     """g(t) along the executed trajectory, in the frame's horizontal extent."""
     scale, thick, row = 0.45 * k, max(1, round(k)), round(20 * k)
-    height = round(190 * k)
+    height = round(190 * k) + row
     top, plot_h = round(30 * k), round(110 * k)
     panel = np.full((height, width, 3), 255, np.uint8)
     samples = np.asarray(result.gain_samples, float).reshape(-1, 2)
@@ -75,22 +79,23 @@ def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: floa
         v0 = min(v0, top + plot_h - 3)  # g = 0 still shows
         cv2.rectangle(panel, (u0, v0), (min(u0 + bar - 1, left + plot_w - 1), top + plot_h - 1),
                       LEVEL_BGR[int(round(g * 10))].tolist(), -1)
-    lines = [(result.threshold, THRESHOLD_BGR, "G", True), (result.planned_gain, PLANNED_BGR, "planned avg", True),
-             (result.experienced_gain, EXECUTED_BGR, "experienced avg", False)]
-    for g, color, _, dashed in lines:
+    # (value, colour, legend name, dash px at 800 px (0 solid), width px at 800 px); G last: on top
+    lines = [(result.planned_gain, PLANNED_BGR, "planned avg", 10, 3),
+             (result.experienced_gain, EXPERIENCED_BGR, "experienced avg", 3, 2),
+             (result.threshold, THRESHOLD_BGR, "G", 6, 1)]
+    for g, color, _, dash, w in lines:
         if g is not None:
-            _line(panel, uv(0, g), uv(t_end, g), color, max(1, round(2 * k)), round(10 * k) if dashed else 0)
+            _line(panel, uv(0, g), uv(t_end, g), color, max(1, round(w * k)), round(dash * k))
     _text(panel, f"gain along the executed trajectory ({GAIN_HZ:g} Hz)", (left, top / 2), scale, thick)
     x_key = left + plot_w + round(20 * k)  # the map legend's column: the map's trajectory, then these lines
-    keys = [("executed (true)", EXECUTED_BGR, "line"), ("collision", COLLISION_BGR, "cross")]
-    keys += [(name, color, "dash" if dashed else "line") for _, color, name, dashed in lines]
-    for n, (label, color, kind) in enumerate(keys):
+    keys = [("executed (true)", EXECUTED_BGR, 0, 1.5), ("collision", COLLISION_BGR, None, 2)]
+    keys += [(name, color, dash, w) for _, color, name, dash, w in lines]
+    for n, (label, color, dash, w) in enumerate(keys):
         y = int(top + n * (row + round(4 * k)) + row / 2)
-        if kind == "cross":
+        if dash is None:
             _cross(panel, (x_key + round(14 * k), y), round(6 * k), color, max(2, round(2 * k)))
         else:
-            _line(panel, (x_key, y), (x_key + round(28 * k), y), color, max(1, round((1.5 if n == 0 else 2) * k)),
-                  round(6 * k) if kind == "dash" else 0)
+            _line(panel, (x_key, y), (x_key + round(28 * k), y), color, max(1, round(w * k)), round(dash * k))
         _text(panel, label, (x_key + round(36 * k), y), scale, thick)
     bottom = top + plot_h
     for t in _ticks(t_end):
@@ -98,12 +103,14 @@ def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: floa
         cv2.line(panel, (u, bottom), (u, bottom + round(5 * k)), INK, 1)
         _text(panel, f"{t:g}", (u, bottom + round(5 * k) + row / 2 + 2), scale, thick, "center")
     _text(panel, "t [s]", (left + plot_w + round(10 * k), bottom + round(5 * k) + row / 2 + 2), scale, thick)
-    parts = [f"{name} {g:.2f}" for g, _, name, _ in lines if g is not None]
+    said = {"planned avg": "planned path avg", "experienced avg": "experienced avg (over time)", "G": "G (threshold)"}
+    numbers = [f"{said[name]} {g:.2f}" for g, _, name, _, _ in lines[::-1] if g is not None]
     if result.executed_path_gain is not None:
-        parts.append(f"executed path {result.executed_path_gain:.2f}")
-    parts.append(f"{result.collision_count} collision{'s' * (result.collision_count != 1)}")
-    parts.append(f"tracking err rms {100 * result.tracking_error_rms:.1f} cm")
-    _text(panel, "   ".join(parts), (left, height - row / 2 - round(4 * k)), scale, thick)
+        numbers.append(f"executed path avg (waypoints) {result.executed_path_gain:.2f}")
+    drive = [f"{result.collision_count} collision{'s' * (result.collision_count != 1)}",
+             f"tracking error rms {100 * result.tracking_error_rms:.1f} cm"]
+    for n, line in enumerate((numbers, drive)):
+        _text(panel, "   ".join(line), (left, height - (1.5 - n) * row - round(4 * k)), scale, thick)
     return panel
 
 

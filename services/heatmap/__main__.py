@@ -19,6 +19,7 @@ import time
 
 from common import keys, schemas
 from common.errors import InputError
+from common.evaluation.figures import focus_of
 from common.render import encode_png, overlays_from_results, render_heatmap
 from common.vlm_image import coarse_overlay
 from common.schemas.params import path_on_map
@@ -58,7 +59,8 @@ class HeatmapService:
         deadline = time.monotonic() + JOB_FETCH_S  # one budget for all the job fetches
         results = [self.job_result(job_id, max(0.1, deadline - time.monotonic())) for job_id in q.jobs]
         paths = overlays_from_results(results) + ([coarse_overlay(q.path)] if q.path else [])
-        img = render_heatmap(gmap, width=q.width, paths=paths, focus=list(q.focus),
+        focus = list(q.focus) or [a for r in results for a in focus_of(r)]  # a SCoTT job's own areas
+        img = render_heatmap(gmap, width=q.width, paths=paths, focus=focus,
                              start=q.start, goal=q.goal, title=q.title or None)
         png = encode_png(img)
         with self.lock:

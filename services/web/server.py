@@ -4,6 +4,10 @@
     GET  /events                server-sent events: hello, snapshot, then map, job, drive, pose, robot,
                                 health and vlm as the Zenoh messages come
     GET  /api/state             the snapshot as JSON
+    GET  /api/hello             the page's settings (the event stream's first message) as JSON
+    GET  /?static               the page drawn from one /api/hello and /api/state, no event stream: a headless
+                                browser's screenshot (`chromium --headless --screenshot --window-size=1400,900
+                                'http://HOST:PORT/?static'`) does not wait on an open stream
     GET  /api/heatmap.png       the heatmap service's PNG (`width`, `job=<id>|<id>`), passed through
     GET  /api/uncertainty       the calibrated map's std per cell (`get dt/<scene>/gainmap?uncertainty`, taken
                                 only signed by the gain-map service), for the page's uncertainty layer
@@ -203,6 +207,8 @@ def handler_class(hub, actions: Actions, hello: dict, read_only: bool):
                 return self.events()
             if url.path == "/api/state":
                 return self.send_json(200, hub.snapshot())
+            if url.path == "/api/hello":
+                return self.send_json(200, hello)
             if url.path == "/api/uncertainty":
                 return self.run(actions.uncertainty)
             if url.path == "/api/heatmap.png":

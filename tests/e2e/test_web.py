@@ -214,6 +214,9 @@ def test_scott_from_the_form_shows_its_coarse_path_focus_areas_and_explanations(
     assert strategy == r["scott"]["coarse"]["strategy"].strip()
     img = screenshot(page, "scott")
     assert img.shape[0] > 800
+    layers = {r["layer"]: r["text"] for r in rows(page, "#legend li")}   # every layer drawn is named
+    assert {"job", "coarse", "focus"} <= set(layers) and "scott-dpwastar" in " ".join(
+        r["text"] for r in rows(page, "#legend li[data-layer=job]"))
 
 
 def test_a_page_opened_later_shows_the_present(system, browser_factory, planned, page):
@@ -226,6 +229,26 @@ def test_a_page_opened_later_shows_the_present(system, browser_factory, planned,
     assert r1["experiencedGain"] and int(r1["trail"]) > 30
     assert late.execute_script("return twin.view(arguments[0]).path.length", planned[0]) == len(planned[1]["result"]["path"])
     screenshot(late, "late")
+
+
+def test_at_1400_by_900_the_whole_map_shows_with_its_legend_and_static_mode_screenshots(system, browser_factory,
+                                                                                      planned):
+    """`?static`: one snapshot, no event stream (a headless screenshot does not hang); the map scales to the
+    window, its x axis in view; the legend names the planned path."""
+    b = browser_factory()
+    b.set_window_size(1400, 900)
+    b.get(system.web_url + "?static")
+    until(b, "return document.body.dataset.ready === 'static'", 20, "the static snapshot drawn")
+    assert b.execute_script("return twin.source === undefined && document.getElementById('conn').dataset.state") \
+        == "static"
+    fits = b.execute_script("const c = document.getElementById('map'), r = c.getBoundingClientRect(), f = twin.frame;"
+                            "return [r.bottom, window.innerHeight, f.top + f.ph + 40, c.clientHeight, r.right,"
+                            " window.innerWidth]")
+    bottom, inner_h, axis_label, canvas_h, right, inner_w = fits
+    assert bottom <= inner_h and axis_label <= canvas_h and right <= inner_w, fits   # x axis and its label in view
+    job = planned[0]
+    assert any(job in r["text"] and r["text"].startswith("dpwastar") for r in rows(b, "#legend li[data-layer=job]"))
+    assert screenshot(b, "static-1400x900").shape[0] >= inner_h - 1   # it returns: nothing waits on a stream
 
 
 def test_a_killed_service_shows_down_and_then_back(system, page):

@@ -31,7 +31,7 @@ const T = {
       coarse: coarse ? { path: coarse.path, waypoints: pts(coarse.waypoints) } : null,
       areas: (s.focus && s.focus.areas) || (p.focus && p.focus.areas) || null,
       start: res.request && res.request.start, goal: res.request && res.request.goal,
-      method: r.method || (res.request && res.request.method) || T.methods[id] || "",
+      method: r.method || (res.request && res.request.method) || T.methods[id] || (p.progress && p.progress.method) || "",
     };
   },
   formPoint(name) {
@@ -52,14 +52,8 @@ function connect() {
   T.source = new EventSource("events");
   T.source.onopen = () => setConn("live", "live");
   T.source.onerror = () => setConn("down", "reconnecting…");
-  on("hello", (d) => { T.hello = d; setupLayers(); setupForms(); });
-  on("snapshot", (s) => {
-    T.state = { map: s.map, robots: s.robots || {}, vlm: s.vlm || {} };
-    T.jobs = new Map(s.jobs); T.drives = new Map(s.drives);
-    T.services = new Map(s.services.map((x) => [x.instance, x]));
-    if (!T.jobs.has(T.selected)) T.selected = s.jobs.length ? s.jobs[s.jobs.length - 1][0] : null;  // the latest
-    mark("map", "jobs", "robots", "services", "vlm");
-  });
+  on("hello", onHello);
+  on("snapshot", onSnapshot);
   on("map", (m) => {
     T.state.map = m;
     if (!m.calibrated_from) for (const r of Object.values(T.state.robots)) r.measured = [];  // reset: dropped
@@ -99,6 +93,24 @@ function connect() {
   on("health", (d) => { T.services.set(d.instance, d); mark("services"); });
   on("vlm", (d) => { T.state.vlm = d; mark("vlm"); });
 }
+function onHello(d) { T.hello = d; setupLayers(); setupForms(); }
+function onSnapshot(s) {
+  T.state = { map: s.map, robots: s.robots || {}, vlm: s.vlm || {} };
+  T.jobs = new Map(s.jobs); T.drives = new Map(s.drives);
+  T.services = new Map(s.services.map((x) => [x.instance, x]));
+  if (!T.jobs.has(T.selected)) T.selected = s.jobs.length ? s.jobs[s.jobs.length - 1][0] : null;  // the latest
+  mark("map", "jobs", "robots", "services", "vlm");
+}
+// `?static`: one snapshot of the state and no event stream, so a headless browser's screenshot is taken
+// once the page has drawn (document.body.dataset.ready = "static") instead of waiting on an open stream
+async function loadStatic() {
+  setConn("static", "static snapshot");
+  try {
+    const [hello, state] = await Promise.all(["api/hello", "api/state"].map((u) => fetch(u).then((r) => r.json())));
+    onHello(hello); onSnapshot(state);
+    requestAnimationFrame(() => { document.body.dataset.ready = "static"; });
+  } catch (e) { showError(`static snapshot: ${e}`, "network"); }
+}
 function robotOf(id) {
   return T.state.robots[id] || (T.state.robots[id] = { pose: null, trail: [], drive: null, measured: [], paths: [] });
 }
@@ -114,6 +126,8 @@ function render() {
   pending = false;
   const d = T.dirty; T.dirty = new Set();
   T.frame = Draw.all($("#map"), T);
+  renderLegend();  // the legend's rows take from the canvas's height: draw again at the new size
+  if (T.frame && T.frame.h !== $("#map").clientHeight) T.frame = Draw.all($("#map"), T);
   if (d.has("map")) renderMapInfo();
   if (d.has("jobs")) { renderJobs(); renderExplanations(); renderDriveJobs(); }
   if (d.has("robots") || d.has("jobs")) { renderRobots(); renderReplans(); }
@@ -122,6 +136,18 @@ function render() {
 }
 
 // -- panels ----------------------------------------------------------------------------------------
+// what the canvas drew, each layer named with its line style (Draw.all lists them in T.legend)
+function renderLegend() {
+  $("#legend").replaceChildren(...(T.legend || []).map((e) => {
+    const swatch = h("span", { class: `swatch ${e.kind || "line"}` });
+    if (e.kind === "line" || !e.kind) swatch.style.borderTop = `${e.width}px ${e.dash ? "dashed" : "solid"} ${e.colour}`;
+    else if (e.kind === "tri") swatch.style.borderBottomColor = e.colour;
+    else swatch.style.borderColor = e.colour;
+    if (e.casing) swatch.style.outline = `1px solid ${e.casing}`;
+    return h("li", { "data-layer": e.layer }, swatch, e.label);
+  }));
+}
+
 function renderMapInfo() {
   const m = T.state.map;
   $("#scene").textContent = T.hello ? `· ${T.hello.scene}` : "";
@@ -358,4 +384,4 @@ function hover(e) {
 
 $("#map").addEventListener("mousemove", hover);
 window.addEventListener("resize", () => mark("map"));
-connect();
+if (new URLSearchParams(location.search).has("static")) loadStatic(); else connect();

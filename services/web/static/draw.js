@@ -3,7 +3,7 @@
 // common/twin/figure.py draws it), a metric grid, the colour bar, the access points, every job's path, the
 // selected SCoTT job's coarse path and focus areas, the robots' measurements (dots in the gain's colour),
 // the paths they follow (the current one bold, earlier replans fainter), their executed trajectories, and
-// the form's start and goal.  Drawing only.
+// the form's start and goal.  Drawing only; what it drew it names in T.legend (the page's legend).
 "use strict";
 
 const Draw = (() => {
@@ -119,7 +119,6 @@ const Draw = (() => {
     for (const a of areas || []) {
       const [u, v] = f.px(a.center[0], a.center[1]);
       g.beginPath(); g.arc(u, v, a.radius * f.s, 0, 2 * Math.PI);
-      g.fillStyle = "rgba(255,255,255,0.18)"; g.fill();
       g.setLineDash([6, 4]); g.strokeStyle = "#000"; g.lineWidth = 2.5; g.stroke();
       g.setLineDash([6, 4]); g.strokeStyle = colour; g.lineWidth = 1.2; g.stroke(); g.setLineDash([]);
       g.fillStyle = "#000"; g.font = "bold 13px sans-serif"; g.textAlign = "center"; g.textBaseline = "middle";
@@ -173,49 +172,62 @@ const Draw = (() => {
   // everything, in layers: map, grid, colour bar, paths, the selected job's SCoTT parts, robots, pins
   function all(canvas, T) {
     const map = T.state.map, dpr = window.devicePixelRatio || 1;
-    if (canvas.width !== Math.round(canvas.clientWidth * dpr)) {
+    if (canvas.width !== Math.round(canvas.clientWidth * dpr) || canvas.height !== Math.round(canvas.clientHeight * dpr)) {
       canvas.width = Math.round(canvas.clientWidth * dpr); canvas.height = Math.round(canvas.clientHeight * dpr);
     }
     const g = canvas.getContext("2d");
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.fillStyle = "#fff"; g.fillRect(0, 0, canvas.clientWidth, canvas.clientHeight);
     if (!map) { g.fillStyle = "#555"; g.font = "16px sans-serif"; g.fillText("waiting for the gain map…", 40, 40); return null; }
-    const f = frame(canvas, map);
+    const f = frame(canvas, map), legend = T.legend = [];
+    const key = (layer, label, colour, width, dash, extra) => legend.push({ layer, label, colour, width, dash, ...extra });
     g.imageSmoothingEnabled = false;
     const unc = T.layers.uncertainty && T.uncertainty && T.uncertainty.std.length === map.nx * map.ny ? T.uncertainty : null;
     g.drawImage(cellImage(map, unc), f.left, f.top, f.pw, f.ph);
     grid(g, f); colourBar(g, f, map, unc);
     g.save(); g.beginPath(); g.rect(f.left, f.top, f.pw, f.ph); g.clip();  // overlays stay on the map
     accessPoints(g, f, map);
+    if ((map.access_points || []).length) key("ap", "access point", "#111", 0, false, { kind: "tri" });
     const colours = T.hello ? T.hello.path_rgb : [[255, 0, 255]];
     const ids = [...T.jobs.keys()];
     ids.forEach((id, k) => {  // the latest 8 jobs' paths (after an evaluation, hundreds), and the selected one
       const v = T.view(id), sel = id === T.selected, c = colours[k % colours.length];
       if (!v.path || (k < ids.length - 8 && !sel)) return;
-      if (sel) line(g, f, v.path, c[0] + c[1] + c[2] > 384 ? "rgba(0,0,0,0.8)" : "rgba(255,255,255,0.9)", 7);
+      const casing = c[0] + c[1] + c[2] > 384 ? "rgba(0,0,0,0.8)" : "rgba(255,255,255,0.9)";
+      if (sel) line(g, f, v.path, casing, 7);
       line(g, f, v.path, rgb(c, sel ? 1 : 0.75), sel ? 4 : 2.5);
+      key("job", `${v.method || "job"} ${id}${sel ? " (selected)" : ""}`, rgb(c, sel ? 1 : 0.75), sel ? 4 : 2.5, false,
+        sel ? { casing } : {});
     });
     if (T.selected && T.jobs.has(T.selected)) {
       const v = T.view(T.selected), c = colours[ids.indexOf(T.selected) % colours.length];
       if (v.coarse) {
         line(g, f, v.coarse.path, "rgba(0,0,0,0.9)", 2, [8, 6]);
+        key("coarse", "SCoTT's coarse path (waypoints: squares)", "rgba(0,0,0,0.9)", 2, true);
         for (const w of v.coarse.waypoints || []) {
           const [u, vv] = f.px(w[0], w[1]);
           g.fillStyle = "#000"; g.fillRect(u - 4, vv - 4, 8, 8); g.fillStyle = "#fff"; g.fillRect(u - 2, vv - 2, 4, 4);
         }
       }
       focusAreas(g, f, v.areas, rgb(c));
+      if ((v.areas || []).length) key("focus", "SCoTT's focus areas (numbered)", rgb(c), 2, true, { kind: "disc" });
       if (v.start) pin(g, f, v.start, "S", "#2e7d32");
       if (v.goal) pin(g, f, v.goal, "G", "#c62828");
     }
-    for (const r of Object.values(T.state.robots || {})) followed(g, f, r.paths || []);
+    const robots = Object.values(T.state.robots || {});
+    for (const r of robots) followed(g, f, r.paths || []);
+    if (robots.some((r) => (r.paths || []).length)) key("followed", "the path a robot follows", "#ffffff", 3, false, { casing: "#000" });
+    if (robots.some((r) => (r.paths || []).length > 1)) key("replaced", "earlier paths it followed (replaced by a replan)", "rgba(0,0,0,0.4)", 2, true);
     for (const [id, r] of Object.entries(T.state.robots || {})) trail(g, f, r.trail || [], map.palette);
-    for (const r of Object.values(T.state.robots || {})) if (T.layers.measurements) measured(g, f, r.measured || [], map);
+    if (robots.some((r) => (r.trail || []).length > 1)) key("trail", "executed trajectory (in the gain it met)", "rgba(0,0,0,0.85)", 5, false);
+    for (const r of robots) if (T.layers.measurements) measured(g, f, r.measured || [], map);
+    if (T.layers.measurements && robots.some((r) => (r.measured || []).length)) key("measured", "measurements (their gain's colour)", "#000", 0, false, { kind: "dot" });
     for (const [id, r] of Object.entries(T.state.robots || {})) robot(g, f, id, r);
     g.restore();
     for (const [name, label, colour] of [["start", "S", "#43a047"], ["goal", "G", "#e53935"]]) {
       const p = T.formPoint(name);
       if (p) pin(g, f, p, label, colour);
+      if (p || (T.selected && T.view(T.selected)[name])) key(name, `${name} (${label})`, colour, 0, false, { kind: "pin" });
     }
     return f;
   }
