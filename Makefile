@@ -9,8 +9,11 @@ setup:
 demo: setup
 	@$(PY) -m client.cli demo
 
+# tests/compose in a process of its own, after the rest: it drives a Docker engine for minutes, and what
+# it leaves in the test process must not reach the end-to-end systems (SCOTT_DT_COMPOSE_TEST=0: without it)
 test: setup
-	@$(PY) -m pytest
+	@$(PY) -m pytest --ignore=tests/compose
+	@[ "$$SCOTT_DT_COMPOSE_TEST" = 0 ] || $(PY) -m pytest tests/compose
 
 bench: setup
 	@$(PY) -m benchmarks.planners

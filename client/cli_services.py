@@ -315,23 +315,22 @@ def cmd_vlm_use(args) -> int:
 
 
 def check_sites(site: str, order: list[str], config: dict) -> None:
-    """`vlm use SITE --order ...` refused (InputError, exit 2) unless SITE is live and each failover site is
-    live or already configured (a site restarting stays in the order); the message names the live ones.
+    """`vlm use SITE --order ...` refused (InputError, exit 2) unless SITE and each failover site is live or
+    already configured (a configured site that is restarting or not up yet may be chosen: the planner waits
+    for it); the message names the live ones.
 
+    >>> check_sites("cloud", [], {"order": ["edge", "cloud"], "live": ["edge"]})  # configured, not live: fine
     >>> check_sites("mars", ["edge"], {"order": ["edge", "cloud"], "live": ["edge"]})
     Traceback (most recent call last):
-    common.errors.InputError: no VLM site 'mars' is live; live: edge (`scott-dt vlm status` lists them)
+    common.errors.InputError: no VLM site 'mars' is live or configured; live: edge (`scott-dt vlm status` lists them)
     """
     live = config["live"]
     more = config.get("live_count", len(live)) - len(live)
     names = (", ".join(live) or "none") + (f" and {more:,} more" if more > 0 else "")
-    if site not in live:
-        raise InputError("unknown_site", f"no VLM site '{site}' is live; live: {names} (`scott-dt vlm status` "
-                                         f"lists them)")
-    unknown = [s for s in order if s not in live and s not in config["order"]]
+    unknown = [s for s in [site, *order] if s not in live and s not in config["order"]]
     if unknown:
-        raise InputError("unknown_site", f"no VLM site {', '.join(map(repr, unknown))} is live or configured "
-                                         f"for the failover order; live: {names}")
+        raise InputError("unknown_site", f"no VLM site {', '.join(map(repr, dict.fromkeys(unknown)))} is live or "
+                                         f"configured; live: {names} (`scott-dt vlm status` lists them)")
 
 
 def vlm_rows(client) -> tuple[dict, list[dict]]:

@@ -136,11 +136,11 @@ def test_jobs_lists_a_page_newest_first_with_where_the_next_is(fake, capsys):
 
 
 # -- vlm use ------------------------------------------------------------------------------------
-def test_vlm_use_of_a_site_that_is_not_live_is_refused_naming_the_live_ones(fake, capsys):
+def test_vlm_use_of_a_site_neither_live_nor_configured_is_refused_naming_the_live_ones(fake, capsys):
     made = fake()
     assert main(["vlm", "use", "mars"]) == 2
-    assert capsys.readouterr().err == ("scott-dt: error: no VLM site 'mars' is live; live: edge (`scott-dt vlm "
-                                       "status` lists them)\n")
+    assert capsys.readouterr().err == ("scott-dt: error: no VLM site 'mars' is live or configured; live: edge "
+                                       "(`scott-dt vlm status` lists them)\n")
     assert main(["vlm", "use", "edge", "--order", "edge,mars"]) == 2
     assert "'mars'" in capsys.readouterr().err and made["client"].puts == []
 

@@ -25,7 +25,7 @@ import zenoh
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from common import keys, schemas
+from common import keys, methods, schemas
 from common.errors import InputError
 from services._runtime import zenoh_config
 from tests.test_fuzz_messages import edited
@@ -148,7 +148,7 @@ def real_work(name: str, case) -> bool:
         "vlm/<site>/chat": lambda: msg is not None and schemas.chat_request_from_msg(msg),
         "ask": lambda: _spoken(msg.get("text") if msg else urllib.parse.unquote(params.get("text") or "")),
         "robot/<id>/navigate": lambda: msg is not None and msg.get("path") is not None and _drivable(msg["path"]),
-        "plan": lambda: schemas.parse_plan_params(params, "dpwastar").method == "scott",
+        "plan": lambda: schemas.parse_plan_params(params, "dpwastar").method in methods.having("needs_vlm"),
         "heatmap": lambda: schemas.parse_heatmap_params(params).jobs == () and "width" in params,
         "config (put)": lambda: schemas.scene_update_moves(msg),
         "vlm/config (put)": lambda: schemas.vlm_config_from_msg(msg),
