@@ -106,15 +106,28 @@ class Service:
 
     # -- queries ----------------------------------------------------------
     def serve(self, key: str | list[str], handler: Callable[[zenoh.Query, dict], Reply], *, workers: int = 1,
-              max_payload: int = schemas.MAX_QUERY_BYTES):
+              max_payload: int = schemas.MAX_QUERY_BYTES, precheck: Callable[[zenoh.Query], None] | None = None):
         """Declare complete queryable(s) on key(s) sharing one pool of `workers` threads.
 
         Complete: a BEST_MATCHING get then goes to one queryable, so a shared key gets exactly one answer.
-        A query whose payload is over `max_payload` bytes is refused `too_large` before it is read."""
+        A query whose payload is over `max_payload` bytes is refused `too_large` before it is read.
+        `precheck` (cheap: it runs on Zenoh's thread) refuses a bad query at once, with the InputError it
+        raises, however long the pool's queue of good ones (a busy model must not make bad input wait)."""
         pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix=self.name)
         self._pools.append(pool)
-        return [self.session.declare_queryable(
-                    k, lambda q: pool.submit(self._answer, handler, q, time.monotonic(), max_payload), complete=True)
+
+        def arrived(q):
+            if precheck is not None:
+                try:
+                    if q.payload is not None:
+                        schemas.check_size(len(q.payload), max_payload, "query payload")
+                    precheck(q)
+                except InputError as e:
+                    send_error(q, dict(q.parameters), schemas.error_from(e))
+                    return
+            pool.submit(self._answer, handler, q, time.monotonic(), max_payload)
+
+        return [self.session.declare_queryable(k, arrived, complete=True)
                 for k in ([key] if isinstance(key, str) else key)]
 
     def remaining(self, wait_s: float) -> float:

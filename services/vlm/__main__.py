@@ -70,17 +70,32 @@ class VlmService:
             "site": self.site, "model": args.model, "base_url": self.endpoint.base_url, "vision": args.vision,
             "response_format": self.endpoint.response_format, "timeout_s": args.timeout, "retries": args.retries,
             **self.stats.details()})
-        self.svc.serve(keys.vlm_chat(self.site), self.chat, workers=args.workers, max_payload=schemas.CHAT_MAX_BYTES)
+        self.svc.serve(keys.vlm_chat(self.site), self.chat, workers=args.workers, max_payload=schemas.CHAT_MAX_BYTES,
+                       precheck=self.precheck)
         self.site_token = self.svc.session.liveliness().declare_token(keys.vlm_sites(self.site))
+
+    def request(self, query) -> dict:
+        """The query's checked chat request (InputError naming what is wrong): also the precheck that refuses
+        bad input at once, while the model is busy with good requests."""
+        if query.payload is None:
+            raise InputError("missing_payload", "a chat query carries a chat_request as its payload")
+        req = schemas.chat_request_from_msg(schemas.from_sample(query, max_bytes=schemas.CHAT_MAX_BYTES))
+        if not self.args.vision and schemas.chat_images(req):
+            raise InputError("no_vision", f"the {self.site} site's model {self.args.model} reads no images "
+                             "(--no-vision): send the request in text mode")
+        return req
+
+    def precheck(self, query) -> None:
+        try:
+            self.request(query)
+        except InputError as e:
+            self.stats.failed(e)
+            log.warning("chat refused: %s: %s", e.code, e.message)
+            raise
 
     def chat(self, query, params):
         try:
-            if query.payload is None:
-                raise InputError("missing_payload", "a chat query carries a chat_request as its payload")
-            req = schemas.chat_request_from_msg(schemas.from_sample(query, max_bytes=schemas.CHAT_MAX_BYTES))
-            if not self.args.vision and schemas.chat_images(req):
-                raise InputError("no_vision", f"the {self.site} site's model {self.args.model} reads no images "
-                                 "(--no-vision): send the request in text mode")
+            req = self.request(query)
             answer = self.endpoint.chat(req, self.svc.remaining(min(req["timeout_s"], self.args.timeout)))
         except ScottError as e:
             self.stats.failed(e)
