@@ -39,8 +39,10 @@ def test_a_drive_whose_access_point_goes_off_replans_with_the_trips_surplus_and_
 
     sub = client.session.declare_subscriber(keys.robot(SCENE, "r1", "path"), on_path)
     try:
+        # paced to the wall clock: a replan's planning time is driving time, as on a robot (unpaced, the
+        # simulator drove the whole path in 3 s of wall time, before any replan could come back)
         msg = client.drive(SCENE, "r1", route, threshold=sc.threshold, reset=True, truth=failure_truth(ap, 0),
-                           replan={"window_m": 1.0})
+                           params={"realtime": True}, replan={"window_m": 1.0})
     finally:
         sub.undeclare()
     drive = msg["result"]
