@@ -195,15 +195,7 @@ class World:
                 raise InputError("rate_conflict", f"running missions use physics_hz {self._rates[0]:g} and control_hz "
                                  f"{self._rates[1]:g}; this one asks for {rates[0]:g} and {rates[1]:g}")
             x, y, yaw = self.pose(robot_id)
-            tracked = planned if math.hypot(*(planned[0] - (x, y))) <= ON_PATH else np.vstack([[x, y], planned])
-            if validate:
-                check_path(self.gmap, planned, self.scene.bounds, self.geometry.body_radius)
-                if len(tracked) > len(planned):
-                    try:
-                        check_path(self.gmap, tracked[:2], self.scene.bounds, self.geometry.body_radius)
-                    except InputError as e:
-                        raise InputError(e.code, f"from the robot's position to the path's start: {e.message}") \
-                            from None
+            tracked = self._tracked(planned, x, y, "the path's start" if validate else None)
             if not self._missions and rates != self._rates:
                 self._rates = rates
                 pb.setPhysicsEngineParameter(fixedTimeStep=1 / rates[0], physicsClientId=self._client)
@@ -222,15 +214,20 @@ class World:
             if mission is None:
                 raise InputError("not_driving", f"robot '{robot_id}' is not driving a mission")
             x, y, _ = self.pose(robot_id)
-            tracked = planned if math.hypot(*(planned[0] - (x, y))) <= ON_PATH else np.vstack([[x, y], planned])
+            mission.switch(planned, self._tracked(planned, x, y, "the new path's start"), on_adopted)
+
+    def _tracked(self, planned: np.ndarray, x: float, y: float, start: str | None) -> np.ndarray:
+        """The path the robot tracks from (x, y): `planned`, led by the leg to its start when it stands more
+        than ON_PATH away; both checked (naming `start` for the leg) unless `start` is None."""
+        tracked = planned if math.hypot(*(planned[0] - (x, y))) <= ON_PATH else np.vstack([[x, y], planned])
+        if start is not None:
             check_path(self.gmap, planned, self.scene.bounds, self.geometry.body_radius)
             if len(tracked) > len(planned):
                 try:
                     check_path(self.gmap, tracked[:2], self.scene.bounds, self.geometry.body_radius)
                 except InputError as e:
-                    raise InputError(e.code, f"from the robot's position to the new path's start: {e.message}") \
-                        from None
-            mission.switch(planned, tracked, on_adopted)
+                    raise InputError(e.code, f"from the robot's position to {start}: {e.message}") from None
+        return tracked
 
     @property
     def active(self) -> bool:
