@@ -12,7 +12,10 @@ With `ref` (a git revision), the same trips also run on that revision's planners
 `common/` is extracted with `git archive` into a temporary folder (the checkout is not
 touched) and a worker process (`--worker`) with that folder first on its path times them.
 
-    .venv/bin/python -m benchmarks.trips [--trips N] [--maps lab,floor] [--ref REV] [--json PATH]
+    .venv/bin/python -m benchmarks.trips [--trips N] [--maps lab,floor] [--ref REV] [--json PATH] [--out PATH]
+
+`--out` also writes the table to a markdown file (benchmarks/results/trips.md), headed by the
+command, the time and the load average at the start and the end.
 
 >>> rows = [{"dp_s": t, "dp_proven": t < 3, "astar_s": 0.001} for t in (1, 2, 3, 4)]
 >>> s = summary(rows)
@@ -174,6 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--maps", default="lab,floor", help="which maps (default lab,floor)")
     ap.add_argument("--ref", help="also time the same trips on this git revision's planners (e.g. HEAD)")
     ap.add_argument("--json", type=Path, help="also write every trip and its figures here")
+    ap.add_argument("--out", type=Path, help="also write the table here, with the command and the load (markdown)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -182,11 +186,19 @@ def main(argv=None) -> int:
     from common.dtmap import default_gainmap
 
     maps = {key: default_gainmap(key) for key in args.maps.split(",")}
+    load, started = os.getloadavg()[0], time.strftime("%Y-%m-%d %H:%M")
     results = run(maps, args.trips, args.ref)
     if args.json:
         args.json.write_text(json.dumps(results))
     lines, checks = report_lines(results, args.ref)
-    print("\n".join(lines + [f"| {a} | {b} | {c} | {'yes' if ok else 'NO'} |" for a, b, c, ok in checks]))
+    text = "\n".join(lines + ["| check | measured | goal | met |", "|---|---|---|---|"]
+                     + [f"| {a} | {b} | {c} | {'yes' if ok else 'NO'} |" for a, b, c, ok in checks])
+    print(text)
+    if args.out:
+        command = " ".join(["python -m benchmarks.trips"] + (argv if argv is not None else sys.argv[1:]))
+        args.out.write_text(f"# Random trips\n\n`{command}`, {started}; load average (1 min) at start / end: "
+                            f"{load:.2f} / {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (other work shares "
+                            f"this machine: compare within a run).\n\n{text}\n")
     return 0
 
 

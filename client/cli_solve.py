@@ -14,6 +14,9 @@ from pathlib import Path
 from client.cli import add_method_flags, add_point_flags, load_map_arg, method_params, no_path, optimality
 from common import methods
 
+PROGRESS_AFTER_S = 1.0  # a long solve's progress: its first line after a second, ...
+PROGRESS_EVERY_S = 0.9  # ... then at most this often (a little under DP-WA*'s heartbeat, which comes every second)
+
 
 def register(sub) -> None:
     p = sub.add_parser("solve", help="plan one path on a map with one method")
@@ -63,8 +66,8 @@ def cmd_solve(args) -> int:
 
 def progress_lines(method: str, params: dict):
     """The planner's `emit` as lines on stderr: a search that runs past a second (counted from its first
-    message, after the kernels are loaded) says what it is doing (the incumbent, the bounds), at most every
-    few seconds (client/follow.py)."""
+    message, after the kernels are loaded) says what it is doing (the incumbent, the bounds; DP-WA*'s
+    heartbeat, every second of its search: the labels settled), at most every second (client/follow.py)."""
     from client.follow import ProgressLines
 
     budget = getattr(methods.method(method).parse(params), "time_limit", None)
@@ -75,7 +78,7 @@ def progress_lines(method: str, params: dict):
         if part != "progress":
             return
         if not held:
-            held.append(ProgressLines(label, after_s=1.0))
+            held.append(ProgressLines(label, every_s=PROGRESS_EVERY_S, after_s=PROGRESS_AFTER_S))
         held[0](msg)
     return emit
 

@@ -1,6 +1,7 @@
 """`scott-dt solve` and `scott-dt cases` as a user runs them: a real subprocess."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -96,3 +97,15 @@ def test_cases_on_the_bundled_lab_map():
         assert dp["length"] >= astar["length"] - 1e-9  # the constrained optimum is never shorter
         if by["nwastar"]["feasible"]:
             assert dp["length"] <= by["nwastar"]["length"] + 1e-9  # and never longer than a feasible path
+
+
+def test_a_long_solve_prints_what_it_does_every_second_or_two():
+    """Issue 23: `solve` on a query that runs its whole budget (the lab's path3 start and goal at G = 0.85: no
+    path within 3 s) used to be silent until "no path"; DP-WA*'s heartbeat now prints its labels settled, its
+    lower bound and its incumbent on stderr, a line every second or two after the first second."""
+    out = scott("solve", "--start", "1.5,-1.0", "--goal", "-1.5,-1.0", "--gain", "0.85", "--time-limit", "3")
+    assert out.returncode == 0, out.stderr
+    assert "no path found (not proven that none exists)" in out.stdout
+    beats = [line for line in out.stderr.splitlines() if "labels settled" in line or "states settled" in line]
+    assert beats and all(line.startswith("dpwastar (time limit 3 s): ") for line in beats)
+    assert all(re.search(r"; lower bound \d+\.\d{3} m, no incumbent yet \(\d s\)$", line) for line in beats)

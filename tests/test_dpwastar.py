@@ -14,7 +14,9 @@ from common.gainmap import GainMap
 from common.planners import PlanRequest, check_path, plan
 from common.planners import bounds, certify, dpwastar, incumbent, warm
 from common.planners.base import resolve
+from common.planners import solver as query
 from common.planners.ngroute import Neighbourhoods, is_simple
+from common.planners.solver import Solver
 from benchmarks.infeasible import random_case, smooth_map
 from tests.oracles import best_simple_surplus, exhaustive_simple_path
 from tests.test_planners import small_problems, xy
@@ -22,7 +24,7 @@ from tests.test_planners import small_problems, xy
 
 def solver_for(gmap, start, goal, G):
     prob = resolve(gmap, PlanRequest(xy(gmap, start), xy(gmap, goal), G))
-    return dpwastar._Solver(prob.graph, prob.start, prob.goal, G, 60.0, 10**7)
+    return Solver(prob.graph, prob.start, prob.goal, G, 60.0, 10**7)
 
 
 def lookup(solver, v, s):
@@ -73,7 +75,7 @@ def test_bounds_never_exceed_what_remains_along_the_exhaustive_optimum(problem):
     nodes = [g.node(c) for c in cells]
     done = np.concatenate([[0.0], np.cumsum([g.cost[a, list(g.nbr[a]).index(b)] for a, b in zip(nodes, nodes[1:])])])
     surplus = np.cumsum(solver.w[nodes])
-    Df, _ = bounds.forward_distances(g.nbr, g.cost, solver.wu, solver.start, solver.lams)
+    Df = solver.forward()
     need_t = solver.k0 - np.concatenate([[0], np.cumsum(solver.wu[nodes[1:]])])  # the table's own count
     for v, c, k in zip(nodes, done, need_t):
         assert bounds.forward_bound(Df, solver.lams, solver.k0, v, k) <= c + 1e-9
@@ -230,15 +232,15 @@ def test_the_budget_clock_starts_after_the_kernels_are_ready(monkeypatch):
         return 100.0
 
     warm_clock = [0.0]
-    real_init = dpwastar._Solver.__init__
+    real_init = Solver.__init__
     budgets = []
 
-    def init(self, graph, start, goal, threshold, time_limit, max_labels, *rest):
-        real_init(self, graph, start, goal, threshold, time_limit, max_labels, *rest)
+    def init(self, graph, start, goal, threshold, time_limit, max_labels, *rest, **options):
+        real_init(self, graph, start, goal, threshold, time_limit, max_labels, *rest, **options)
         budgets.append((self, time_limit))
 
     monkeypatch.setattr(warm, "warm", slow_warm)
-    monkeypatch.setattr(dpwastar._Solver, "__init__", init)
+    monkeypatch.setattr(Solver, "__init__", init)
     monkeypatch.setattr(dpwastar.time, "perf_counter", lambda: warm_clock[0] + 1e-3)
     gmap = pocket_map()
     res = plan(gmap, "dpwastar", PlanRequest((0, 0), (6, 0), 0.5, params={"time_limit": 5}))
@@ -261,7 +263,7 @@ def test_a_table_over_its_memory_cap_shrinks_its_horizon_and_stays_certified(mon
     gmap, case = default_gainmap("lab"), PAPER_SCENARIOS["path3"]   # its table holds ~400,000 states
     req = PlanRequest(case.start, case.goal, case.threshold)
     full = plan(gmap, "dpwastar", req)
-    monkeypatch.setattr(dpwastar, "MAX_TABLE_BYTES", 1 << 20)
+    monkeypatch.setattr(query, "MAX_TABLE_BYTES", 1 << 20)
     capped = plan(gmap, "dpwastar", req)
     assert full.optimal and capped.lower_bound is not None and capped.lower_bound <= full.length + 1e-9
     assert not capped.optimal and "surplus table would need more than" in capped.reason
@@ -275,7 +277,7 @@ def test_the_cluster_tour_bound_is_never_below_the_best_simple_path(problem, sur
     """Soundness, directly: no simple path collects more than the bound (its relaxation of many
     clusters too: cluster_max 0 or 1 adds the other clusters' prizes free)."""
     gmap, start, goal, G = problem
-    solver = dpwastar._Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
+    solver = Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
     best = best_simple_surplus(solver.g, solver.start, solver.goal, solver.w)
     if solver.start == solver.goal or best == -math.inf:
         return
@@ -361,7 +363,7 @@ def test_the_cluster_tour_bound_with_blocked_waypoints_is_never_below_the_best_s
     more (the oracle searches the graph with their moves removed)."""
     from dataclasses import replace
     gmap, start, goal, G = problem
-    solver = dpwastar._Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
+    solver = Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
     g, s, t = solver.g, solver.start, solver.goal
     blocked = np.random.default_rng(seed).random(g.n) < 0.3
     blocked[[s, t]] = False
@@ -380,7 +382,7 @@ def test_the_branching_proves_exactly_the_cases_where_no_simple_path_meets_G(pro
     """Given the budget, the branching over prefixes is exact in sign: a proof (and a bound no simple
     path exceeds) where every simple path's sum is negative, None where one reaches 0."""
     gmap, start, goal, G = problem
-    solver = dpwastar._Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
+    solver = Solver(*_resolved(gmap, start, goal, G), G, 60.0, 10**6, surplus)
     best = best_simple_surplus(solver.g, solver.start, solver.goal, solver.w)
     if solver.start == solver.goal or best == -math.inf:
         return
@@ -410,3 +412,38 @@ def test_the_case_the_tour_bound_left_to_the_budget_is_proven_by_branching_over_
     assert res.path is None and res.infeasible == "proven" and res.optimal and res.expanded == 0
     assert res.reason == ("proven infeasible by the cluster-tour bound: any simple path's sum of (g - G) is at most "
                           f"-0.100 < 0 (G = 0.9; over {taken} path prefixes)")
+
+
+def test_a_long_search_says_what_it_does_at_every_heartbeat(monkeypatch):
+    """Issue 23: a hard query (path3's start and goal at G = 0.85: no path within the budget) emits a heartbeat
+    while it builds its tables and while it searches (the states or labels settled, the certified lower
+    bound, the incumbent), not only on a new incumbent or bound.  With no least time between beats (as if
+    every budget check came a second after the last) and a budget in labels, the beats are deterministic."""
+    from common.dtmap import default_gainmap
+
+    monkeypatch.setattr(bounds, "HEARTBEAT_S", 0.0)
+    beats = []
+    req = PlanRequest((1.5, -1.0), (-1.5, -1.0), 0.85, params={"max_labels": 30_000})
+    res = plan(default_gainmap("lab"), "dpwastar", req,
+               emit=lambda part, msg: beats.append(msg["message"]) if msg["stage"] == "search" else None)
+    assert res.path is None and res.infeasible == "not_found" and res.expanded == 30_000
+    searching = [m for m in beats if m.startswith("searching, ")]
+    building = [m for m in beats if m.startswith("building the surplus table below ")]
+    assert len(searching) >= 25 and building and len(searching) + len(building) == len(beats)
+    labels = [int(m.split(" labels settled")[0].split(", ")[1].replace(",", "")) for m in searching]
+    assert labels == sorted(labels) and labels[-1] >= 29_000  # checked every 1,024 labels
+    assert all(m.endswith("m, no incumbent yet") and "; lower bound " in m for m in beats)
+    assert bounds._STOP.beat is None  # no heartbeat outlives its query
+
+
+def test_heartbeats_come_at_most_once_per_second():
+    """The kernels' clock beats at most every HEARTBEAT_S, however often it is read."""
+    beats = []
+    bounds._STOP.beat, bounds._STOP.next_beat = beats.append, 0.0
+    try:
+        for work in range(1000):
+            bounds.clock(work)
+    finally:
+        bounds._STOP.beat = None
+    assert beats == [0]
+

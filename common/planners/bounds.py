@@ -50,14 +50,28 @@ import numpy as np
 EPS = 1e-9
 LAGRANGE_STEPS = (0.0, 0.25, 0.5, 0.75, 1.0)  # λ in units of r_min / max wu
 
-_STOP = threading.local()  # the running query's should_stop, per thread
+HEARTBEAT_S = 1.0  # the least time between two of a query's heartbeats
+_STOP = threading.local()  # the running query's should_stop and heartbeat, per thread
 
 
-def clock() -> float:
+def clock(work: int = 0) -> float:
     """The kernels' clock: perf_counter, or +inf once the query's should_stop() is True, so a
-    cancel ends a search at its next budget check (every 1,024 labels, every table bucket)."""
+    cancel ends a search at its next budget check (every 1,024 labels, every table bucket).
+    At most every HEARTBEAT_S it also calls the query's heartbeat, `beat(work)` (the kernel's
+    count so far: labels expanded, table states settled), so a long search says what it does.
+
+    >>> _STOP.beat, _STOP.next_beat, beats = (lambda work: beats.append(work)), 0.0, []
+    >>> clock(7) < math.inf, clock(8) < math.inf, beats   # the second call is within the second
+    (True, True, [7])
+    >>> _STOP.beat = None
+    """
+    now = time.perf_counter()
+    beat = getattr(_STOP, "beat", None)
+    if beat is not None and now >= _STOP.next_beat:
+        _STOP.next_beat = now + HEARTBEAT_S
+        beat(work)
     stop = getattr(_STOP, "check", None)
-    return math.inf if stop is not None and stop() else time.perf_counter()
+    return math.inf if stop is not None and stop() else now
 
 
 # -- Dijkstras ------------------------------------------------------------------
@@ -126,12 +140,11 @@ def lagrange_multipliers(wu: np.ndarray, r_min: float) -> np.ndarray:
     return np.array([0.0] if w_max <= 0 else [f * r_min / w_max for f in LAGRANGE_STEPS])
 
 
-def forward_distances(nbr, cost, wu, start, lams):
-    """Df[l, v] = min over walks start -> v of sum (c - λ_l wu(entered)): the reversed walk
-    v -> start enters the same waypoints except that it enters the start instead of v.
-    Returns (Df, toward the start: the trees of those walks, reversed)."""
-    Drev, toward = lagrangian_distances(nbr, cost, wu, start, lams)
-    return Drev + lams[:, None] * (wu[start] - wu[None, :]), toward
+def reversed_walks(Drev, lams, wu, start):
+    """The forward distances Df[l, v] = min over walks start -> v of sum (c - λ_l wu(entered)), from
+    Drev, the Lagrangian distances toward the start: the reversed walk v -> start enters the same
+    waypoints as start -> v except that it enters the start instead of v."""
+    return Drev + lams[:, None] * (wu[start] - wu[None, :])
 
 
 @numba.njit(cache=True)
@@ -288,7 +301,7 @@ def surplus_table(nbr, cost, wu, goal, lo, off, d, flat, Dfn, lams, k0, r_min, T
     settled = 0
     while (si < ns or fill.sum() > 0) and cur * width < T:
         with numba.objmode(now="float64"):
-            now = clock()
+            now = clock(settled)
         if now > deadline:
             clamp = min(T, cur * width)
             break

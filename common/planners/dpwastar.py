@@ -10,10 +10,13 @@ average.  A robot wants a simple path, so here the walk optimum is only a bound.
 Method (exact; every stage keeps a certified lower bound):
 0. Proof that no path meets G (`certify.py`): the cluster-tour bound, which a walk's
    shuttles among the waypoints above G cannot inflate; where it is negative, no search runs.
-   It runs only when none of the Lagrangian trees' paths (step 1) meets G.
-1. Incumbent (`incumbent.py`): the Lagrangian trees' paths; where a first,
-   table-free pass cannot settle the query, two-leg paths that may make a hairpin
-   into a pocket of high gain, and the shortest tree WALK that meets G (W).
+   It runs only when none of the Lagrangian trees' paths nor of the two-leg paths (step 1)
+   meets G (where one does, a proof would run for nothing).
+1. Incumbent: the richest shortest path (`solver.py`), which where it meets G is the
+   optimum, proven before the bounds' other λ rows are computed; the Lagrangian trees'
+   paths (`incumbent.py`); where none meets G or a first, table-free pass cannot settle
+   the query, two-leg paths that may make a hairpin into a pocket of high gain, and the
+   shortest tree WALK that meets G (W).
 2. Bounds (`bounds.py`) on the remaining length from v with a surplus need of k:
    Lagrangian, λ k + D_λ(v), and the surplus table H(v, k), the shortest walk from
    v collecting k, over the states that can lie on a path shorter than a horizon T
@@ -22,7 +25,9 @@ Method (exact; every stage keeps a certified lower bound):
 3. Exact search (`labels.py`, `ngroute.py`): A*-ordered label setting with ng-route
    memory and decremental state-space relaxation; a relaxed optimum that folds a
    hairpin onto one lane is handed to an ancestor-checked search for its simple
-   twin of the same length (after each miss in a row, twice as seldom: on hard
+   twin of the same length, and where that runs out of budget, to the same search
+   from the goal back to the start (`solver.py`: a hairpin one end cannot unfold is
+   often plain from the other); after each miss in a row, twice as seldom (on hard
    queries the misses cost most of the time).  It ends when the relaxed optimum is simple, the bound
    meets the incumbent, or the budget (time, labels) runs out: then the incumbent
    comes back with `optimal: false` and the certified lower bound.
@@ -40,131 +45,26 @@ import numpy as np
 
 from common.methods import DPWAStarParams
 from common.planners import bounds, certify, warm
+from common.planners import solver as query
 from common.planners.astar import octile_astar, weighted_astar
 from common.planners.base import PlanRequest, PlanResult, check_stop, ignore, never, octile, resolve, result_from_nodes
 from common.planners.bounds import EPS
 from common.planners.incumbent import hairpin_incumbent, path_length, quick_incumbent
-from common.planners.labels import EXHAUSTED, FOUND, GROW, OUT_OF_BUDGET, _Labels, label_search
+from common.planners.labels import EXHAUSTED, FOUND, OUT_OF_BUDGET
 from common.planners.ngroute import NG_MAX, Neighbourhoods, is_simple, twin_search_space
 
-Q = 1000              # surplus units per gain level
 QUICK_GAP = 0.08      # the table-free first pass runs when the incumbent is within 8 % of the bound ...
-QUICK_LABELS = 20_000  # ... and gives up after this many labels
+QUICK_LABELS = 8_000  # ... and gives up after this many labels (its successes took <= 7,000 on the trips)
 REPAIR_LABELS = 50_000  # the ancestor-checked search for a simple twin gives up after this many
 WALK_MARGIN = 0.005   # the table's horizon T: this much above the shortest feasible tree walk ...
 HORIZON_GROWTH = 1.1  # ... and, with nothing below it, this factor more each time
-MAX_TABLE_BYTES = 2 << 30  # the surplus table's memory: past it, a smaller horizon
-TABLE_STATE_BYTES = 8 + 8  # its value, and a queue entry while it is built
+PROBE_MOVES = 0.5     # before that horizon, probes this many shortest moves above the lower bound, ...
+PROBE_GROWTH = 4      # ... this factor further each time, ...
+PROBE_SHARE = 0.25    # ... while they lie in this share of the way from the lower bound to the horizon, ...
+PROBE_LABELS = 50_000  # ... and their searches take at most this many labels (a higher table searches again)
 NG_FULL = (f"optimality not proven: the lower-bound search kept revisiting waypoints after learning to avoid "
            f"revisits near {NG_MAX} of them (its limit); a longer time_limit will not change that, focus areas "
            f"or a coarser map (fewer waypoints) may")
-
-_EMPTY_F = np.empty(0)
-_EMPTY_I = np.zeros(0, np.int64)
-
-
-class _Solver:
-    """One DP-WA* query: graph, surplus weights, bounds and budget."""
-
-    def __init__(self, graph, start: int, goal: int, threshold: float, time_limit: float, max_labels: int,
-                 surplus: float = 0.0):
-        self.g, self.start, self.goal = graph, start, goal
-        self.w = graph.level.astype(np.int64) * Q - int(round(threshold * 10 * Q))
-        # a surplus credit is the start's: a simple path holds it once, and every bound stays admissible
-        # (a path through the start again is no simple path from it, so a richer start only weakens them)
-        self.w[start] += int(round(surplus * 10 * Q))
-        self.deadline = time.perf_counter() + time_limit
-        self.max_labels = max_labels
-        self.expanded = 0
-        self.r_min = graph.resolution  # the shortest move
-        # bounds in units of `unit` surplus: whole levels, or the step of G's levels (half a level
-        # for G = 0.55) so that the weights are exact; past a quarter level they are rounded up,
-        # which keeps the bounds admissible for any G (a weight 0.2 units high adds up along a path)
-        self.unit = max(math.gcd(Q, int(round(threshold * 10 * Q))), Q // 4)
-        self.wu = -((-self.w) // self.unit)
-        self.lams = bounds.lagrange_multipliers(self.wu, self.r_min)
-        self.D, self.toward = bounds.lagrangian_distances(graph.nbr, graph.cost, self.wu, goal, self.lams)
-        self.d = self.D[0]
-        self.k0 = -int(self.wu[start])  # the start's need in table units (a lower bound on its real need)
-        self.Df = None  # forward Lagrangian distances, computed with the first table
-        self.H, self.lo, self.off, self.T = _EMPTY_F, _EMPTY_I, _EMPTY_I, math.inf  # no table: Lagrangian only
-        self.flat = _EMPTY_I
-        self.table_states = 0
-        self.compiling = 0.0  # seconds spent readying kernels after the clock started (not counted)
-
-    def forward(self):
-        if self.Df is None:
-            self.Df, self.to_start = bounds.forward_distances(self.g.nbr, self.g.cost, self.wu, self.start, self.lams)
-            self.Dfn = np.ascontiguousarray(self.Df.T)
-        return self.Df
-
-    def prepare(self, T: float, lower: float = 0.0) -> float:
-        """(Re)build the surplus table for paths shorter than T, or than the largest horizon in
-        (lower, T] whose table fits in MAX_TABLE_BYTES; returns that horizon (lower: none fits)."""
-        Df = self.forward()
-        g = self.g
-        if len(self.flat) == 0:
-            self.flat = bounds.flat_needs(g.nbr, g.cost, self.wu, self.goal, self.d, np.argsort(self.d, kind="stable"))
-
-        def windows(horizon):
-            return bounds.surplus_windows(self.D, Df, self.lams, self.k0, self.goal, horizon, self.flat)
-
-        lo, off = windows(T)
-        if off[-1] * TABLE_STATE_BYTES > MAX_TABLE_BYTES:  # the largest horizon that fits, by bisection
-            fits, too_big = lower, T
-            for _ in range(12):
-                mid = (fits + too_big) / 2
-                if windows(mid)[1][-1] * TABLE_STATE_BYTES > MAX_TABLE_BYTES:
-                    too_big = mid
-                else:
-                    fits = mid
-            if fits <= lower:
-                return lower
-            T = fits
-            lo, off = windows(T)
-        self.lo, self.off = lo, off
-        self.H, self.T, self.settled = bounds.surplus_table(g.nbr, g.cost, self.wu, self.goal, self.lo, self.off,
-                                                            self.d, self.flat, self.Dfn, self.lams, self.k0,
-                                                            self.r_min, T, self.deadline)
-        self.table_states = int(self.off[-1])
-        return T
-
-    def bound_at_start(self) -> float:
-        return bounds.heuristic(self.start, self.w[self.start], self.goal, self.unit, self.D, self.lams,
-                                self.H, self.lo, self.off, self.flat, self.T)
-
-    def search(self, ng: Neighbourhoods, ub: float, elementary: bool, share: float = 1.0,
-               max_expand: int | None = None, allowed: np.ndarray = np.zeros(0, np.bool_)):
-        """One label search below ub with `share` of the remaining budget (and at most max_expand labels).
-
-        Returns (status, path nodes, its cost | the open lower bound)."""
-        g = self.g
-        now = time.perf_counter()
-        deadline = now + share * max(0.0, self.deadline - now)
-        max_expand = min(int(share * max(0, self.max_labels - self.expanded)), max_expand or self.max_labels)
-        ng_pos, trans_off, ng_trans = ng.tables()
-        L = _Labels(g.n)
-        L.node[0], L.cost[0], L.surp[0], L.mask[0] = self.start, 0.0, self.w[self.start], 1
-        L.parent[0], L.alive[0], L.next[0] = -1, True, -1
-        L.head[self.start] = 0
-        L.heap_f[0], L.heap_c[0], L.heap_id[0] = self.bound_at_start(), 0.0, 0
-        L.ctr[:] = (1, 1, 0, -1)
-        while True:
-            status = label_search(g.nbr, g.cost, self.w, self.goal, self.unit, self.D, self.lams, self.H, self.lo,
-                                  self.off, self.flat, self.T, ng.size, ng_pos, trans_off, ng_trans, elementary,
-                                  allowed, ub, max_expand, deadline, L.node, L.cost, L.surp, L.mask, L.parent,
-                                  L.next, L.alive, L.head, L.heap_f, L.heap_c, L.heap_id, L.ctr)
-            if status != GROW:
-                break
-            L.grow()
-        self.expanded += int(L.ctr[2])
-        if status == FOUND:
-            lid = int(L.ctr[3])
-            return status, L.path(lid), float(L.cost[lid])
-        if status == OUT_OF_BUDGET:
-            return status, None, min(float(L.heap_f[0]), ub) if L.ctr[1] > 0 else ub
-        return status, None, ub
-
 
 def plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams = DPWAStarParams(), *, should_stop=never,
                   emit=ignore, within: np.ndarray | None = None) -> PlanResult:
@@ -182,11 +82,11 @@ def plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams = DPWAStarParam
     ([[0.0, 0.0], [1.0, 1.0], [2.0, 1.0], [2.0, 0.0]], 3.414, 0.55, True)
     """
     warm.warm("core")  # before the clock: compiling or loading kernels is no part of the budget
-    bounds._STOP.check = should_stop
+    bounds._STOP.check, bounds._STOP.beat = should_stop, None  # the heartbeat starts with the search
     try:
         result = _plan_dpwastar(gmap, req, params, should_stop, emit, within)
     finally:
-        bounds._STOP.check = None
+        bounds._STOP.check = bounds._STOP.beat = None
     check_stop(should_stop)  # a cancel that ended a search early must not pass for a budget exhaustion
     return result
 
@@ -194,8 +94,8 @@ def plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams = DPWAStarParam
 def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, emit, within) -> PlanResult:
     t0 = time.perf_counter()
     prob = resolve(gmap, req, within)
-    solver = _Solver(prob.graph, prob.start, prob.goal, prob.threshold, params.time_limit, params.max_labels,
-                     prob.surplus)
+    solver = query.Solver(prob.graph, prob.start, prob.goal, prob.threshold, params.time_limit, params.max_labels,
+                          prob.surplus, lagrangian=False)
     g, start, goal, w = prob.graph, prob.start, prob.goal, solver.w
 
     def done(nodes, *, optimal, lower_bound, reason=""):
@@ -212,9 +112,29 @@ def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, 
                     reason="" if ok else "start = goal and its gain is below G")
     if not math.isfinite(solver.d[start]):
         return done(None, optimal=True, lower_bound=None, reason="goal unreachable from start")
+    shortest = solver.shortest_path()
+    if shortest is not None:  # no feasible path is shorter: proven with one Dijkstra of the bounds'
+        return done(shortest, optimal=True, lower_bound=float(solver.d[start]))
+    solver.lagrangian()
+    def two_leg(best, best_length):
+        """The two-leg candidates and W, the shortest tree walk that meets G (`hairpin_incumbent`), after
+        readying the hard queries' kernels (neither the budget nor time_s pays for compiling them)."""
+        beat, bounds._STOP.beat = bounds._STOP.beat, None  # the warm-up's tiny searches are not this query's
+        compiling = warm.warm("table")
+        bounds._STOP.beat = beat
+        solver.compiling += compiling
+        solver.deadline += compiling
+        solver.forward()
+        return hairpin_incumbent(g, start, goal, w, solver.wu, solver.lams, solver.toward, solver.D, solver.to_start,
+                                 best, best_length)
+
     incumbent, upper = quick_incumbent(g, start, goal, w, solver.toward)  # best so far
+    found_by, walk = "the quick candidates", None
+    if incumbent is None and w.max() > 0:  # a hairpin into a pocket of high gain, before a proof that would fail
+        incumbent, upper, walk = two_leg(None, math.inf)  # (the table needs their forward distances anyway)
+        found_by = "a two-leg path"
     if incumbent is None:  # only then can a proof that no path meets G succeed (on the floor it costs seconds)
-        proof = certify.certificate(g, start, goal, w, prob.threshold, 10 * Q, credit=prob.surplus != 0)
+        proof = certify.certificate(g, start, goal, w, prob.threshold, 10 * query.Q, credit=prob.surplus != 0)
         if proof:
             return done(None, optimal=True, lower_bound=None, reason=proof)
     if w.max() <= 0:
@@ -229,6 +149,15 @@ def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, 
     lower = max(float(solver.d[start]), solver.bound_at_start())  # certified: nothing feasible is shorter
     longest = (g.n - 1) * math.sqrt(2) * g.resolution  # no simple path is longer
     ng = Neighbourhoods(g)
+
+    def heartbeat(work: int) -> None:
+        """What the search is doing, at most every second of it (`bounds.clock`): the labels or table states
+        settled, the certified lower bound and the incumbent."""
+        what = (f"building the surplus table below {solver.building:.3f} m, {work:,} states settled"
+                if solver.building is not None else f"searching, {solver.expanded + work:,} labels settled")
+        best = f"incumbent {upper:.3f} m" if incumbent is not None else "no incumbent yet"
+        emit("progress", {"stage": "search", "message": f"{what}; lower bound {lower:.3f} m, {best}"})
+    bounds._STOP.beat, bounds._STOP.next_beat = heartbeat, t0 + bounds.HEARTBEAT_S
 
     def improve(path, length, how: str):
         nonlocal incumbent, upper
@@ -260,10 +189,7 @@ def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, 
             if skip:
                 skip -= 1
             else:
-                region, revisited, tube = twin_search_space(g, path)
-                with ng.remembering(region, revisited):
-                    status, twin, length = solver.search(ng, upper, elementary=True, share=0.25,
-                                                         max_expand=REPAIR_LABELS, allowed=tube)
+                status, twin, length = solver.twin(ng, path, upper, REPAIR_LABELS)
                 check_stop(should_stop)
                 found = status == FOUND and length < upper
                 if found:
@@ -278,22 +204,32 @@ def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, 
 
     reason = ""
     if incumbent is not None:
-        emit("progress", {"stage": "incumbent", "message": f"incumbent {upper:.3f} m from the quick candidates"})
-    # 1. Lagrangian bounds alone: enough whenever the incumbent is already close
-    if incumbent is not None and upper <= (1 + QUICK_GAP) * lower:
+        emit("progress", {"stage": "incumbent", "message": f"incumbent {upper:.3f} m from {found_by}"})
+    # 1. Lagrangian bounds alone: enough whenever a quick candidate is already close (after the two-leg
+    #    candidates the forward distances are paid for, and the table is the cheaper way on)
+    if incumbent is not None and walk is None and upper <= (1 + QUICK_GAP) * lower:
         if relax(upper, share=0.25, max_expand=QUICK_LABELS) == "ng_full":
             reason = NG_FULL
-    # 2. the surplus table below a horizon T: just above the shortest tree walk that meets G
-    #    (the walk relaxation's optimum is no longer, the simple optimum seldom much longer);
-    #    with nothing below T, T widens
+    # 2. the surplus table below a horizon T: first probes just above the certified lower bound (where it
+    #    is tight, as on the floor, the optimum lies there and a table so low is cheap), then just above
+    #    the shortest tree walk that meets G (the walk relaxation's optimum is no longer, the simple
+    #    optimum seldom much longer); with nothing below T, T widens
     if upper > lower + EPS and not reason:
-        solver.compiling = warm.warm("table")  # neither the budget nor time_s pays for compiling the table's kernels
-        solver.deadline += solver.compiling
-        solver.forward()
-        path, length, walk = hairpin_incumbent(g, start, goal, w, solver.wu, solver.lams, solver.toward, solver.D,
-                                               solver.to_start, incumbent, upper)
-        improve(path, length, "a two-leg path")
-        T = min(upper, (1 + WALK_MARGIN) * walk if math.isfinite(walk) else HORIZON_GROWTH * lower)
+        if walk is None:
+            path, length, walk = two_leg(incumbent, upper)
+            improve(path, length, "a two-leg path")
+        walk_T = (1 + WALK_MARGIN) * walk if math.isfinite(walk) else HORIZON_GROWTH * lower
+        probe_top = lower + PROBE_SHARE * (walk_T - lower)
+
+        def horizon_after(T: float, tables: int, probing: bool) -> tuple[float, bool]:
+            """The next table's horizon, after `tables` tables, the last below T, and whether it is a probe
+            (`probing`: one may be)."""
+            probe = lower + PROBE_MOVES * solver.r_min * PROBE_GROWTH ** tables
+            if T < walk_T and probing and probe <= probe_top:
+                return min(upper, probe), True
+            return min(upper, walk_T if T < walk_T else max(T, lower) * HORIZON_GROWTH), False
+
+        (T, probe), tables = horizon_after(0.0, 0, True), 0
         while upper > lower + EPS and lower < longest and not reason:
             check_stop(should_stop)
             emit("progress", {"stage": "bounds", "message": f"surplus table below {T:.3f} m; "
@@ -301,17 +237,21 @@ def _plan_dpwastar(gmap, req: PlanRequest, params: DPWAStarParams, should_stop, 
             horizon = solver.prepare(T, lower)
             check_stop(should_stop)
             if horizon <= lower:
-                reason = f"the surplus table would need more than {MAX_TABLE_BYTES / 2**30:.3g} GB"
+                reason = f"the surplus table would need more than {query.MAX_TABLE_BYTES / 2**30:.3g} GB"
                 break
             lower = max(lower, min(solver.bound_at_start(), solver.T))
             if not math.isfinite(lower):
                 return done(None, optimal=True, lower_bound=None, reason=proven("the surplus table (no walk meets G)"))
-            outcome = relax(min(upper, solver.T)) if lower < min(upper, solver.T) else "proven"
+            budget = {"max_expand": PROBE_LABELS} if probe else {}  # below the next horizon it runs again
+            outcome = relax(min(upper, solver.T), **budget) if lower < min(upper, solver.T) else "proven"
             if solver.T < horizon and outcome == "proven":
                 outcome = "budget"  # the table stopped short of T: the budget ran out building it
-            if outcome != "proven":
+            spent = probe and outcome == "budget" and solver.expanded < solver.max_labels and \
+                time.perf_counter() < solver.deadline  # the probe's own labels ran out: no more probes
+            if outcome != "proven" and not spent:
                 reason = NG_FULL if outcome == "ng_full" else "budget exhausted before optimality was proven"
-            T = min(upper, max(T, lower) * HORIZON_GROWTH)
+            tables += 1
+            T, probe = horizon_after(T, tables, probe and not spent)
 
     if incumbent is None:
         if reason:
@@ -339,9 +279,9 @@ def _warm_core() -> None:
     """The Lagrangian bounds, the cluster-tour certificate, the label search and its ng tables, A*: every
     query's kernels."""
     graph, start, goal = _tiny()
-    solver = _Solver(graph, start, goal, 0.5, 60.0, 10**6)
+    solver = query.Solver(graph, start, goal, 0.5, 60.0, 10**6)
     quick_incumbent(graph, start, goal, solver.w, solver.toward)
-    certify.certificate(graph, start, goal, solver.w, 0.5, 10 * Q)
+    certify.certificate(graph, start, goal, solver.w, 0.5, 10 * query.Q)
     solver.search(Neighbourhoods(graph), math.inf, elementary=False)
     weighted_astar(graph.nbr, graph.cost, np.zeros(graph.n), octile(graph, goal), start, goal)
     octile_astar(graph.nbr, graph.cost, np.zeros(graph.n), graph.cells, graph.resolution, start, goal)
@@ -351,7 +291,7 @@ def _warm_core() -> None:
 def _warm_table() -> None:
     """The surplus table, the two-leg incumbent, the twin search: the hard queries' kernels."""
     graph, start, goal = _tiny()
-    solver = _Solver(graph, start, goal, 0.5, 60.0, 10**6)
+    solver = query.Solver(graph, start, goal, 0.5, 60.0, 10**6)
     solver.forward()
     hairpin_incumbent(graph, start, goal, solver.w, solver.wu, solver.lams, solver.toward, solver.D, solver.to_start)
     solver.prepare(2 * solver.bound_at_start() + 10.0)

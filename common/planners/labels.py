@@ -11,11 +11,11 @@ for a simple path (dominance still only sees the memory).
 >>> import math
 >>> import numpy as np
 >>> from common.gainmap import GainMap
->>> from common.planners.dpwastar import _Solver
+>>> from common.planners.solver import Solver
 >>> from common.planners.graph import build_graph
 >>> from common.planners.ngroute import Neighbourhoods
 >>> g = build_graph(GainMap(1.0, (0.0, 0.0), np.array([[0.2, 0.2, 0.2], [0.9, 0.9, 0.9]])))
->>> solver = _Solver(g, 0, 2, 0.5, 10.0, 10**6)
+>>> solver = Solver(g, 0, 2, 0.5, 10.0, 10**6)
 >>> status, path, cost = solver.search(Neighbourhoods(g), math.inf, elementary=False)
 >>> status == FOUND, path, round(cost, 3)
 (True, [0, 4, 5, 2], 3.414)
@@ -59,7 +59,7 @@ def label_search(nbr, cost, w, goal, unit, D, lams, H, lo, off, flat, T,
             break
         if (expanded & 1023) == 0:
             with numba.objmode(now="float64"):
-                now = clock()
+                now = clock(expanded)
             if now > deadline:
                 status = OUT_OF_BUDGET
                 break
