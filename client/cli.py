@@ -21,8 +21,8 @@ from common.errors import InputError, ScottError
 # the transport layer's flags (no Zenoh import), re-exported for the command modules
 from transport.flags import DEFAULT_CONNECT, add_connect_flags  # noqa: F401
 
-SUBCOMMANDS = ["client.cli_solve", "client.cli_map", "client.cli_services", "client.cli_robot", "client.cli_eval",
-               "client.cli_web", "client.cli_jobs"]
+SUBCOMMANDS = ["client.cli_solve", "client.cli_map", "client.cli_plan", "client.cli_services", "client.cli_robot",
+               "client.cli_eval", "client.cli_web", "client.cli_jobs"]
 
 
 def parse_point(text: str) -> tuple[float, float]:

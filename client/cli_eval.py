@@ -11,8 +11,10 @@ deterministic); the DP-WA* and SCoTT paths are driven by the robot.  Each run is
 (DIR/runs/), so an interrupted evaluation keeps what finished.  The request (scenarios, methods, runs, VLM sites, SCoTT
 parameters, sampling, robot) is stored when the evaluation starts (DIR/request.json), and `--resume DIR`
 finishes that request: a flag given with it that says otherwise is an error naming it
-(common/evaluation/request.py).  Writes
-DIR/report.md, DIR/report.json and PNG figures.  `scott-dt demo` is the short one: one run each.
+(common/evaluation/request.py).  While a run's job runs, its progress (SCoTT's subtask and area) is
+on stderr: a bar on a terminal, a line per new step at most every few seconds elsewhere
+(client/follow.py, as for `plan`).  Writes DIR/report.md, DIR/report.json and the figures (each a PNG
+with its PDF and SVG beside it).  `scott-dt demo` is the short one: one run each.
 
 `--reference` (the demo's default) brings up the reference site beside the bundled model, as VLM site
 "reference": it answers SCoTT's subtasks from DP-WA*'s proven optimum (benchmarks/reference/, not a
@@ -30,6 +32,7 @@ from pathlib import Path
 
 from client.cli import add_connect_flags, console_for_tables
 from client.cli_services import vlm_rows
+from client.follow import follow
 from common import keys, methods
 from common.errors import Cancelled, InputError, ScottError, Unavailable
 
@@ -207,7 +210,7 @@ def _evaluate(args, out: Path, scenarios, request: dict, connect, console) -> in
     from common import schemas
     from common.evaluation.request import planned_runs, save_request
     from common.evaluation.runs import RunStore, run_key
-    from common.evaluation.write import print_report, write_report
+    from common.evaluation.write import figures_line, print_report, write_report
 
     store = RunStore(out)
     with Client(connect, config=args.config) as client:
@@ -230,7 +233,7 @@ def _evaluate(args, out: Path, scenarios, request: dict, connect, console) -> in
                               f"{f' run {k + 1}' if site else ''} …")
                 record = _run(client, request, scenarios.scene, scenarios[name], m, site, k, console)
                 store.save({"key": key, **record})
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Cancelled):  # a followed job is cancelled on its service first (follow)
             raise Cancelled("cancelled", f"interrupted: the finished runs are in {out / 'runs'}; "
                             f"go on with `scott-dt eval --resume {out}`") from None
         finally:  # the planner's own choice back (its state file keeps it): an evaluated site is no default
@@ -241,8 +244,7 @@ def _evaluate(args, out: Path, scenarios, request: dict, connect, console) -> in
         report = write_report(out, gmap, scenarios, chosen, request["methods"], request["sites"], store.load_all(),
                               vlm_rows(client)[1])
     print_report(report, console)
-    console.print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures: "
-                  f"{', '.join(str(out / f) for f in report['figures'])}")
+    console.print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures: {figures_line(report['figures'], out)}")
     return 0
 
 
@@ -266,12 +268,8 @@ def _run(client, request: dict, scene: str, s, method: str, site: str | None, k:
         record.update(state="failed", error=e.to_dict())
         console.print(f"    failed: {e.message}")
         return record
-    if msg["kind"] == "job":
-        try:
-            msg = client.follow(msg)
-        except KeyboardInterrupt:  # the job must not run on for nobody
-            client.cancel(keys.job(scene, msg["job"]))
-            raise
+    if msg["kind"] == "job":  # its progress on stderr (client/follow.py); Ctrl-C cancels it: Cancelled
+        msg = follow(client, msg, label="    plan")
     record.update(state=msg["state"], job=msg["job"], result=msg.get("result"), timing=msg.get("timing"),
                   error=msg.get("error"), wall_s=round(time.perf_counter() - t0, 3))
     r = msg.get("result") or {}

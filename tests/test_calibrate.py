@@ -206,7 +206,8 @@ def test_the_services_state_keeps_the_newest_measurements_and_drops_them_with_th
 
 
 def test_the_uncertainty_is_drawn_blue_where_measured_and_red_where_only_the_prior_speaks():
-    from common.render import LEVEL_BGR, heatmap_frame
+    from common.render_frame import heatmap_frame
+    from common.render_style import LEVEL_BGR
     from common.twin.figure import render_uncertainty
 
     prior = small_prior(ny=20, nx=30, r=0.25)

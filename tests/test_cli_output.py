@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import client.zenoh_client
-from client import cli_services, cli_solve
+from client import cli_plan, cli_services, cli_solve
 from client.cli import main
 from client.follow import follow
 from common import keys
@@ -175,7 +175,7 @@ RESULT = {"method": "dpwastar", "feasible": True, "reason": "", "path": [[0, 0],
 @pytest.mark.parametrize("optimal, words", [(True, "optimal: yes (proven)"),
                                             (None, "optimal: n/a (this method proves none)")])
 def test_plan_prints_words_not_python_values(capsys, optimal, words):
-    cli_services._print_result({"state": "done", "job": "ab12", "result": {**RESULT, "optimal": optimal}}, 0.25, None)
+    cli_plan._print_result({"state": "done", "job": "ab12", "result": {**RESULT, "optimal": optimal}}, 0.25, None)
     out = capsys.readouterr().out
     assert out.splitlines() == [
         "dpwastar: feasible, length 9.741 m over 2 waypoints, average gain 0.700 (G = 0.7), minimum 0.1",

@@ -1,5 +1,6 @@
 """`eval --resume DIR` finishes the request stored in DIR: an interrupted evaluation (a planner client that
-is interrupted part-way) resumed plans only the missing runs of that request, whatever the defaults say."""
+is interrupted part-way) resumed plans only the missing runs of that request, whatever the defaults say.
+While a run's job runs, its progress is shown (on stderr), and Ctrl-C then cancels the job."""
 
 import argparse
 import io
@@ -14,9 +15,12 @@ from common.errors import Cancelled, InputError
 
 
 class Interrupting:
-    """The planner as the evaluation sees it: every plan answers 'no path'; the `stop_at`-th submit is a Ctrl-C."""
+    """The planner as the evaluation sees it: every plan answers 'no path'; the `stop_at`-th submit is a Ctrl-C.
+    With `progress`, a plan is a job whose progress messages (a KeyboardInterrupt: a Ctrl-C) come as it is followed."""
     submitted: list = []
     stop_at: int | None = None
+    progress: list = []
+    cancelled: list = []
 
     def __init__(self, connect, config=None):
         self.active = "edge"
@@ -41,7 +45,20 @@ class Interrupting:
         if len(self.submitted) + 1 == self.stop_at:
             raise KeyboardInterrupt
         self.submitted.append((method, dict(params)))
-        return {"kind": "result", "state": "done", "job": "j", "result": {"method": method, "path": None}}
+        done = {"kind": "result", "state": "done", "job": "j", "result": {"method": method, "path": None}}
+        if self.progress:
+            return {"kind": "job", "job": "j", "keys": {k: f"dt/{scene}/jobs/j/{k}" for k in ("progress", "result")}}
+        return done
+
+    def follow(self, handle, on_progress=None):
+        for p in self.progress:
+            if isinstance(p, BaseException):
+                raise p
+            on_progress(p)
+        return {"kind": "result", "state": "done", "job": "j", "result": {"method": "scott", "path": None}}
+
+    def cancel(self, key):
+        self.cancelled.append(key)
 
 
 @pytest.fixture
@@ -60,8 +77,9 @@ def evaluate(monkeypatch):
                             keys=sorted(r["key"] for r in records)) or {"figures": []})
     monkeypatch.setattr(common.evaluation.write, "print_report", lambda report, console: None)
 
-    def run(argv, stop_at=None):
-        Interrupting.submitted, Interrupting.stop_at = [], stop_at
+    def run(argv, stop_at=None, progress=()):
+        Interrupting.submitted, Interrupting.stop_at, Interrupting.progress = [], stop_at, list(progress)
+        Interrupting.cancelled = []
         out = io.StringIO()
         monkeypatch.setattr(cli_eval, "console_for_tables", lambda: Console(file=out, width=200))
         sub = argparse.ArgumentParser().add_subparsers()
@@ -114,3 +132,25 @@ def test_a_folder_without_a_stored_request_is_refused(evaluate, tmp_path):
     with pytest.raises(InputError, match="no stored request") as e:
         evaluate(["eval", "--resume", str(tmp_path)])
     assert e.value.code == "bad_resume"
+
+
+STEPS = [{"stage": "focus", "fraction": 0.3, "message": "SCoTT: subtask 2 of 3 (focus): the focus areas"},
+         {"stage": "refine", "fraction": 0.5, "message": "SCoTT: subtask 3 of 3 (refine): area 2 of 4"}]
+
+
+def test_a_run_shows_its_jobs_progress_while_it_runs(evaluate, tmp_path, capsys):
+    """Off a terminal: the job's id at submit and its steps as lines on stderr within the run, rate-limited (the
+    second step comes within 5 s of the first: no line); the console's lines stay on stdout."""
+    evaluate(["eval", "--scenario", "path2", "--method", "scott", "--runs", "1", "--vlm-site", "edge",
+              "--out", str(tmp_path)], progress=STEPS)
+    assert capsys.readouterr().err.splitlines() == [
+        "    plan j submitted (Ctrl-C cancels it)",
+        "    plan j:  30% SCoTT: subtask 2 of 3 (focus): the focus areas (0 s)"]
+
+
+def test_ctrl_c_while_a_run_is_followed_cancels_its_job_and_says_how_to_resume(evaluate, tmp_path):
+    with pytest.raises(Cancelled, match=f"--resume {tmp_path}"):
+        evaluate(["eval", "--scenario", "path2", "--method", "scott", "--runs", "1", "--vlm-site", "edge",
+                  "--out", str(tmp_path)], progress=[STEPS[0], KeyboardInterrupt()])
+    assert Interrupting.cancelled == ["dt/lab/jobs/j"]       # the job does not run on for nobody
+    assert not list((tmp_path / "runs").glob("*.json"))      # and the run is not stored: a resume plans it again

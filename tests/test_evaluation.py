@@ -76,10 +76,19 @@ def test_mean_spread_is_the_sample_standard_deviation():
     assert mean_spread([2.0]) == (2.0, None)  # one run has no spread (not a spread of 0)
 
 
+def a_drive(gmap, cells) -> dict:
+    """A stored drive that followed these cells exactly, touching one wall on the way."""
+    from common.robot.result import DriveResult
+    xy = [[float(v) for v in gmap.position(i, j)] for i, j in cells]
+    return DriveResult("r1", True, "", "", len(xy) / 10, 1.0, 1.0, 0.0, [{"t": 0.5, "x": xy[5][0], "y": xy[5][1],
+                       "with": "wall"}], 0.01, 0.02, 0.1, 9.0, 9.0, [[k / 10, x, y, 0.0] for k, (x, y) in enumerate(xy)],
+                       [], [[k / 10, 0.7] for k in range(len(xy))], 0.7, 0.7, 0.7, 0.7, {}).to_dict()
+
+
 def test_the_report_files_hold_the_tables_and_figures(gmap, records, tmp_path):
     store = RunStore(tmp_path)
     for r in records:
-        store.save(r)
+        store.save({**r, "drive": a_drive(gmap, r["result"]["cells"])} if r["method"] == "dpwastar" else r)
     report = write_report(tmp_path, gmap, PAPER_SCENARIOS, [S], ["astar", "dpwastar", "scott"], ["edge"],
                           store.load_all(), [{"details": {"site": "edge", "model": "m", "vision": False}}])
     back = json.loads((tmp_path / "report.json").read_text())
@@ -89,7 +98,13 @@ def test_the_report_files_hold_the_tables_and_figures(gmap, records, tmp_path):
     assert "## Model calls per subtask" in md and "| path1 | paper: DP-WA* |" in md
     for f in report["figures"]:
         assert (tmp_path / f).stat().st_size > 5_000
-    assert {"paths_path1.png", "bars.png"} <= set(report["figures"])
+    # every figure, the drive's too, with its vector versions beside it, each named in report.json and report.md
+    assert report["figures"] == back["figures"] == [f"{name}.{kind}" for name in ("paths_path1", "drive_path1_dpwastar",
+                                                                                  "bars") for kind in ("png", "pdf", "svg")]
+    assert sorted(p.name for p in tmp_path.glob("*.*") if p.suffix != ".json" and p.name != "report.md") == \
+        sorted(report["figures"])
+    assert "![drive_path1_dpwastar.png](drive_path1_dpwastar.png)\n\nVector: [drive_path1_dpwastar.pdf]" \
+           "(drive_path1_dpwastar.pdf), [drive_path1_dpwastar.svg](drive_path1_dpwastar.svg)" in md
 
 
 def test_a_real_pipeline_result_feeds_the_report(gmap):

@@ -1,9 +1,11 @@
 """The report's figures as a paper prints them: the scenario grid, the bar chart, the drive figure."""
 
 import numpy as np
+import pytest
 
 from common.dtmap import default_gainmap
-from common.render import LEVEL_BGR, overlays_from_results, render_grid, render_heatmap
+from common.render import overlays_from_results, render_grid, render_heatmap
+from common.render_style import LEVEL_BGR
 from common.scenarios import load_scenarios
 
 
@@ -60,12 +62,13 @@ def test_bars_legend_below_the_bars_failed_and_fallback_marked(tmp_path):
     assert failed == ["1/2", "2/2"]    # SCoTT-DP-WA*: 1 of its own 2 runs; A*: both
     plt.close(fig)
     out = bars_figure(BARS, tmp_path / "bars.png")
-    assert out.read_bytes()[:4] == b"\x89PNG" and (tmp_path / "bars.pdf").read_bytes()[:5] == b"%PDF-"
+    assert out == [tmp_path / f"bars.{kind}" for kind in ("png", "pdf", "svg")]
+    assert out[0].read_bytes()[:4] == b"\x89PNG" and out[1].read_bytes()[:5] == b"%PDF-"
 
 
 def test_drive_figure_lines_are_distinct_and_g_is_on_top():
     from common.gainmap import GainMap
-    from common.render import heatmap_frame
+    from common.render_frame import heatmap_frame
     from common.robot.figure import EXECUTED_BGR, EXPERIENCED_BGR, PLANNED_BGR, THRESHOLD_BGR, render_drive
     from common.robot.result import DriveResult
     g = GainMap(0.1, (0.0, 0.0), np.full((20, 30), 0.6))
@@ -112,7 +115,7 @@ def test_plan_figure_of_a_scott_job_shows_its_focus_areas_and_the_fallback():
 
 
 def test_paths_figure_writes_vector_pdf_and_svg_beside_the_png(tmp_path):
-    from common.evaluation.figures import paths_figure
+    from common.evaluation.figures import method_look, path_overlays, paths_figure
     from common.evaluation.vector import map_figure
     gmap, s = default_gainmap("lab"), list(load_scenarios())[0]
     cells = [[10, 9], [11, 9], [12, 10]]
@@ -120,14 +123,84 @@ def test_paths_figure_writes_vector_pdf_and_svg_beside_the_png(tmp_path):
                {"method": "scott-dpwastar", "result": {"cells": cells, "length": 0.26, "avg_gain": 0.4,
                                                        "fallback": True}}]
     out = paths_figure(gmap, s, records, tmp_path / "paths_path1.png")
+    assert out == [tmp_path / f"paths_path1.{kind}" for kind in ("png", "pdf", "svg")]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["paths_path1.pdf", "paths_path1.png", "paths_path1.svg"]
-    assert (tmp_path / "paths_path1.pdf").read_bytes()[:5] == b"%PDF-" and out.suffix == ".png"
+    assert (tmp_path / "paths_path1.pdf").read_bytes()[:5] == b"%PDF-"
     svg = (tmp_path / "paths_path1.svg").read_text()
     assert "<path" in svg and "fallback DP-WA*" in svg          # vector paths; the text as text
-    from common.evaluation.figures import drawn_paths
-    from common.render import overlays_from_results
-    fig = map_figure(gmap, overlays_from_results(drawn_paths(gmap, records)), start=s.start, goal=s.goal)
+    fig = map_figure(gmap, path_overlays(gmap, records), start=s.start, goal=s.goal)
     lines = {line.get_label(): line for line in fig.axes[0].get_lines() if not line.get_label().startswith("_")}
     assert set(lines) == {"DP-WA*: 0.26 m, gain 0.40", "fallback DP-WA*: 0.26 m, gain 0.40", "start", "goal"}
-    assert lines["fallback DP-WA*: 0.26 m, gain 0.40"].get_linestyle() == "--"   # dashed: its style
-    assert lines["DP-WA*: 0.26 m, gain 0.40"].get_path_effects()                  # cased, in the legend too
+    fell, dp = lines["fallback DP-WA*: 0.26 m, gain 0.40"], lines["DP-WA*: 0.26 m, gain 0.40"]
+    assert method_look("scott-dpwastar") != method_look("dpwastar")     # the fallback in its method's own look,
+    assert fell.get_color() != dp.get_color() and fell.get_linewidth() > dp.get_linewidth()  # around DP-WA*'s line
+    assert dp.get_path_effects()                                        # cased, in the legend too
+
+
+def drawn_lines(monkeypatch, tmp_path, records) -> dict:
+    """The paths of `paths_figure`'s vector figure of these runs: legend label -> (colour, width, dashes)."""
+    from common.evaluation import figures, vector
+    seen = []
+    monkeypatch.setattr(vector, "save_vector", lambda fig, png: seen.append(fig) or [])
+    figures.paths_figure(default_gainmap("lab"), list(load_scenarios())[0], records, tmp_path / "p.png")
+    return {line.get_label().split(":")[0]: (line.get_color(), line.get_linewidth(), line.get_linestyle())
+            for line in seen[0].axes[0].get_lines() if line.get_label() not in ("start", "goal")}
+
+
+def test_a_method_has_one_look_in_every_panel_and_figure(monkeypatch, tmp_path):
+    """DP-WA* drawn alone, after a method without a path, or after A* and N-WA*: the same colour, width and dashes,
+    its place in the method registry's; the floor grid (`cases`, common/scenarios.py) draws the same looks."""
+    from common import methods
+    from common.evaluation.figures import method_look
+    from common.render_style import PATH_BGR
+
+    def run(method, cells=((10, 9), (11, 9), (12, 10))):
+        return {"method": method, "result": {"cells": [list(c) for c in cells], "length": 0.3, "avg_gain": 0.4}}
+    none = {"method": "astar", "result": {"cells": None}}
+    figures = [drawn_lines(monkeypatch, tmp_path, recs) for recs in
+               ([run("dpwastar")], [none, run("dpwastar")], [run("astar"), run("nwastar"), run("dpwastar")],
+                [run("scott"), run("dpwastar"), run("scott-dpwastar")])]
+    assert len({f["DP-WA*"] for f in figures}) == 1                     # one look, wherever DP-WA* stands
+    assert figures[2]["N-WA*"][2] == "--" and figures[0]["DP-WA*"][2] == "-"  # N-WA* dashed, DP-WA* not
+    assert len({f["SCoTT-DP-WA*"] for f in figures[3:]} | {figures[3]["DP-WA*"], figures[3]["SCoTT"]}) == 3
+    # the floor grid's overlays (one per solver method, in the registry's order) take the same looks
+    grid = overlays_from_results([{"method": m, "path": [[0, 0], [1, 1]]} for m in methods.names("solver")])
+    assert [(o.color, o.style) for o in grid] == [method_look(m) for m in methods.names("solver")]
+    assert method_look("dpwastar") == (PATH_BGR[2], 2) and method_look("no-such-method")[1] == len(methods.NAMES)
+
+
+def drive_record(gmap):
+    """A stored DP-WA* run and its drive: the path followed 3 cm off, one collision on the way."""
+    from common.robot.result import DriveResult
+    cells = [[10 + k, 9] for k in range(12)]
+    xy = [gmap.position(i, j) for i, j in cells]
+    drive = DriveResult("r1", True, "", "", 1.2, 1.0, 1.0, 0.0, [{"t": 0.5, "x": float(xy[5][0]), "y": float(xy[5][1]),
+                        "with": "wall"}], 0.03, 0.03, 0.1, 1.2, 1.2,
+                        [[k / 10, float(x), float(y) + 0.03, 0.0] for k, (x, y) in enumerate(xy)], [],
+                        [[k / 10, 0.3] for k in range(12)], 0.3, 0.3, 0.6, 0.6, {}).to_dict()
+    return {"method": "dpwastar", "result": {"cells": cells, "length": 1.2, "avg_gain": 0.6}, "drive": drive}
+
+
+def test_the_drive_figure_is_written_as_png_pdf_and_svg(tmp_path):
+    from common.evaluation.figures import drive_figure
+    from common.evaluation.vector import drive_plot
+    from common.robot.result import DriveResult
+    gmap, s = default_gainmap("lab"), list(load_scenarios())[0]
+    record = drive_record(gmap)
+    out = drive_figure(gmap, s, record, tmp_path / "drive_path1_dpwastar.png")
+    assert out == [tmp_path / f"drive_path1_dpwastar.{kind}" for kind in ("png", "pdf", "svg")]
+    assert out[0].read_bytes()[:4] == b"\x89PNG" and out[1].read_bytes()[:5] == b"%PDF-"
+    svg = out[2].read_text()
+    for text in ("executed (true)", "collision", "experienced avg", "G (threshold) 0.60", "tracking error rms 3.0 cm"):
+        assert text in svg, text                                        # the PNG's words, as text
+    drive = DriveResult(**{k: v for k, v in record["drive"].items() if k in DriveResult.__dataclass_fields__})
+    fig = drive_plot(gmap, [[0.0, 0.0], [1.0, 0.0]], drive)
+    top, panel = (ax for ax in fig.axes if ax.get_legend())
+    lines = {line.get_label(): line for line in top.get_lines()}
+    assert lines["collision"].get_marker() == "x" and list(lines["collision"].get_xdata()) == [drive.collisions[0]["x"]]
+    assert lines["executed (true)"].get_ydata()[0] == pytest.approx(drive.trajectory[0][2])
+    levels = {line.get_label(): line for line in panel.get_lines()}
+    assert [(k, levels[k].get_ydata()[0]) for k in ("planned avg", "experienced avg", "G")] == \
+        [("planned avg", 0.6), ("experienced avg", 0.3), ("G", 0.6)]
+    assert levels["G"].get_zorder() > levels["planned avg"].get_zorder()   # G on top where it equals an average
+    assert len(panel.patches) == len(drive.gain_samples)                   # a bar per sample

@@ -3,7 +3,7 @@
 Every line in a ```sh block of README.md that starts with `scott-dt ` is a command a user
 copies.  The rule for which ones run here:
 
-- a line whose command needs the running system — one that `client/cli_services.py`,
+- a line whose command needs the running system — one that `client/cli_plan.py`, `client/cli_services.py`,
   `client/cli_robot.py`, `client/cli_eval.py` or `client/cli_web.py` registers (plan, status, up,
   ask, navigate, eval, demo, view, …: tests/e2e runs those) — or that carries the comment `# needs: scott-dt up`
   is skipped;
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pytest
 
-from client import cli_eval, cli_robot, cli_services, cli_web
+from client import cli_eval, cli_plan, cli_robot, cli_services, cli_web
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -38,7 +38,7 @@ MARK = "# needs: scott-dt up"
 
 def system_commands() -> set[str]:
     sub = argparse.ArgumentParser().add_subparsers()
-    for module in (cli_services, cli_robot, cli_eval, cli_web):
+    for module in (cli_plan, cli_services, cli_robot, cli_eval, cli_web):
         module.register(sub)
     return set(sub.choices)
 

@@ -5,8 +5,9 @@ import pytest
 from common.errors import InputError
 from common.focus import FocusArea
 from common.gainmap import GainMap
-from common.render import (LEVEL_BGR, PATH_BGR, PathOverlay, encode_png, heatmap_frame, overlays_from_results,
-                           render_heatmap, save_png)
+from common.render import PathOverlay, encode_png, overlays_from_results, render_heatmap, save_png
+from common.render_frame import heatmap_frame
+from common.render_style import LEVEL_BGR, PATH_BGR
 
 WHITE = (255, 255, 255)
 

@@ -13,7 +13,7 @@ import pybullet as pb
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
-import common.render
+import common.render_frame
 import common.robot
 from common import schemas
 from common.dtmap import default_gainmap
@@ -352,7 +352,7 @@ def test_the_loaded_body_has_the_urdf_geometry():
 
 def test_the_figure_draws_the_executed_trajectory(gmap, planned, driven):
     img = render_drive(gmap, planned["path1"][0], driven["path1"], width=800)
-    f = common.render.heatmap_frame(gmap, 800)
+    f = common.render_frame.heatmap_frame(gmap, 800)
     assert img.shape[1] == 800 and img.shape[0] > f.height
     t, x, y, _ = driven["path1"].trajectory[len(driven["path1"].trajectory) // 2]
     u, v = (int(round(float(c))) for c in f.world_to_pixel(x, y))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from common import keys, methods, render, schemas, signing
+from common import keys, methods, render_frame, schemas, signing
 from common.dtmap import default_gainmap
 from common.errors import InputError
 from common.focus import FocusArea
@@ -262,12 +262,12 @@ def test_the_solver_signs_its_answer_bound_to_the_request():
 
 # -- the heatmap ------------------------------------------------------------
 def test_the_heatmap_width_range_is_the_renderers():
-    assert schemas.HEATMAP_WIDTH == (render.MIN_WIDTH, render.MAX_WIDTH) == (200, 4000)
+    assert schemas.HEATMAP_WIDTH == (render_frame.MIN_WIDTH, render_frame.MAX_WIDTH) == (200, 4000)
     for width in ("64", "199", "4001", "4096"):
         assert code_of(schemas.parse_heatmap_params, {"width": width}) == "bad_param"
     for width in (200, 4000):
         assert schemas.parse_heatmap_params({"width": str(width)}).width == width
-        assert render.heatmap_frame(LAB, width).width == width
+        assert render_frame.heatmap_frame(LAB, width).width == width
 
 
 @pytest.mark.parametrize("params, code", [

@@ -15,7 +15,9 @@ from common import schemas
 from common.dtmap import default_gainmap
 from common.errors import InputError
 from common.focus import FocusArea
-from common.render import GOAL_BGR, LEVEL_BGR, START_BGR, heatmap_frame, render_heatmap
+from common.render import render_heatmap
+from common.render_frame import heatmap_frame
+from common.render_style import GOAL_BGR, LEVEL_BGR, START_BGR
 from common.vlm_image import COARSE_BGR, _crop, focus_crop_png, vlm_heatmap_png
 from common.schemas.params import MAX_HEATMAP_PATH, parse_path_param, path_on_map
 

@@ -17,12 +17,13 @@ import zenoh
 from common import schemas, signing
 from common.dtmap import default_gainmap
 from common.errors import InputError, Unavailable
-from common.render import LEVEL_RGB
+from common.render_style import LEVEL_RGB
 from common.twin.calibrate import calibrate, uncertainty_msg
 from services.web.httpd import WebServer
 from services.web.server import Actions, handler_class, method_catalogue
-from services.web.state import (MAX_DRAWN, MAX_LISTED, MAX_MEASURED, MAX_PATHS, MAX_ROBOTS, MAX_TRAIL, Hub,
-                                TwinState, map_view, sse)
+from services.web.hub import Hub, sse
+from services.web.state import MAX_DRAWN, MAX_LISTED, MAX_MEASURED, MAX_PATHS, MAX_ROBOTS, MAX_TRAIL, TwinState
+from services.web.views import map_view
 
 
 def events(q) -> list[tuple[str, dict]]:

@@ -1,6 +1,6 @@
 """The web view attacked over raw sockets, in process: who calls (Host, Origin: DNS rebinding), bodies whatever
 Content-Length says, idle and slow connections, clients that leave mid-request (issue 20 §2, §3; against the
-real service: tests/e2e/test_web.py)."""
+real service: tests/e2e/test_web_attacks.py)."""
 
 import http.client
 import json
@@ -16,7 +16,8 @@ from common.errors import InputError
 from services.web import httpd
 from services.web.httpd import WebServer
 from services.web.server import Actions, handler_class
-from services.web.state import Hub, TwinState
+from services.web.hub import Hub
+from services.web.state import TwinState
 from tests.test_web import FakeClient, call, web  # noqa: F401 (web: the fixture, a full and a read-only view)
 
 

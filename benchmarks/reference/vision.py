@@ -3,7 +3,7 @@
 A vision-capable reference site gets what a VLM gets: the PNG and the prompt's text.  It may know
 what the markers look like, as a model knows what "start" looks like in the image (the legend
 shows them: start a magenta disc, goal a cyan diamond, both outlined in black; SCoTT's coarse path
-a black line in a white casing), but not the renderer's geometry (`common.render.HeatmapFrame`).
+a black line in a white casing), but not the renderer's geometry (`common.render_frame.HeatmapFrame`).
 So it finds the plot box from the pixels (the axes frame: the dark grey rectangle whose edges
 span the plot), maps pixels to metres with the extent the prompt states (the frame's outer edges
 are the map's (xmin, xmax, ymin, ymax)), and takes each marker's centre as the centroid of its

@@ -2,8 +2,10 @@
 paper's Figs. 4-6), planned vs executed trajectory (Fig. 5), and a bar chart of gain and length
 per method (matplotlib, the field's plotting library, headless through its Agg backend).
 
-Every path is drawn from its stored cells and named by the paper's method name; a SCoTT-DP-WA*
-run that fell back is labelled as full DP-WA*'s fallback, a reference site's run as a reference.
+Every path is drawn from its stored cells and named by the paper's method name, in its method's one
+look (colour and line style by its place in the method registry, the same in every figure); a
+SCoTT-DP-WA* run that fell back is labelled as full DP-WA*'s fallback, a reference site's run as a
+reference.  Every figure is a PNG with its vector versions (PDF, SVG: common/evaluation/vector.py) beside it.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common import methods
 from common.evaluation.recompute import FOCUSED, is_reference, title
 from common.focus import FocusArea
 
@@ -124,32 +127,66 @@ def with_caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
     return np.concatenate([img, band])
 
 
-def paths_figure(gmap, scenario, records: list[dict], out: Path, width: int = 800) -> Path:
-    """Every method's path of one scenario over the heatmap, with the first SCoTT run's focus areas:
-    the PNG at `out`, PDF and SVG (vector, common/evaluation/vector.py) beside it."""
+def method_look(method: str) -> tuple[tuple[int, int, int], int]:
+    """A method's path colour (BGR) and line style (an index into PATH_STYLE), the same in every panel and
+    every figure: its place in the method registry (common/methods.py; the order `cases` draws the solver
+    methods in), whichever other methods a figure holds; a method this version does not know takes the
+    place after the registry's.
+
+    >>> method_look("astar"), method_look("dpwastar")
+    (((255, 0, 255), 0), ((255, 255, 255), 2))
+    """
+    from common.render_style import PATH_BGR, PATH_STYLE
+
+    n = methods.NAMES.index(method) if method in methods.NAMES else len(methods.NAMES)
+    return PATH_BGR[n % len(PATH_BGR)], n % len(PATH_STYLE)
+
+
+def path_overlays(gmap, records: list[dict]) -> list:
+    """The paths of a scenario's figure as overlays (common.render.PathOverlay): each record's stored path
+    (`drawn_paths`) in its method's look (`method_look`), with its length and average gain in the legend.
+
+    >>> from common.dtmap import default_gainmap
+    >>> [(o.label, o.style) for o in path_overlays(default_gainmap("lab"), [
+    ...     {"method": "astar", "result": None}, {"method": "dpwastar", "result": {"cells": [[10, 9], [11, 9]]}}])]
+    [('DP-WA*', 2)]
+    """
+    from common.render import PathOverlay, path_note
+
+    drawn = [r for r in records if (r.get("result") or {}).get("cells")]
+    return [PathOverlay(d["path"], d["method"], *method_look(r["method"]), path_note(d))
+            for r, d in zip(drawn, drawn_paths(gmap, drawn))]
+
+
+def paths_figure(gmap, scenario, records: list[dict], out: Path, width: int = 800) -> list[Path]:
+    """Every method's path of one scenario over the heatmap, each in its method's look, with the first SCoTT
+    run's focus areas: the PNG at `out`, then PDF and SVG (vector, common/evaluation/vector.py) beside it;
+    the files written, the PNG first."""
     from common.evaluation.vector import map_figure, save_vector
-    from common.render import overlays_from_results, render_heatmap, save_png
+    from common.render import render_heatmap, save_png
 
     results = [r.get("result") for r in records]
     focus = next((focus_of(r) for r in results if focus_of(r)), [])
-    marks = dict(paths=overlays_from_results(drawn_paths(gmap, records)), focus=focus, start=scenario.start,
-                 goal=scenario.goal, title=scenario.label)
+    marks = dict(paths=path_overlays(gmap, records), focus=focus, start=scenario.start, goal=scenario.goal,
+                 title=scenario.label)
     out = save_png(with_caption(render_heatmap(gmap, width=width, **marks), captions(records)), out)
-    save_vector(map_figure(gmap, **marks), out)
-    return out
+    return [out, *save_vector(map_figure(gmap, **marks), out)]
 
 
-def drive_figure(gmap, scenario, record: dict, out: Path, width: int = 800) -> Path:
-    """Planned vs executed trajectory with the experienced gain (the paper's Fig. 5)."""
+def drive_figure(gmap, scenario, record: dict, out: Path, width: int = 800) -> list[Path]:
+    """Planned vs executed trajectory with the experienced gain (the paper's Fig. 5): the PNG at `out`
+    (common/robot/figure.py), then PDF and SVG beside it (common/evaluation/vector.py); the files written."""
+    from common.evaluation.vector import drive_plot, save_vector
     from common.render import save_png
     from common.robot.figure import render_drive
     from common.robot.result import DriveResult
 
     fields = DriveResult.__dataclass_fields__
     planned = drawn_paths(gmap, [record])[0]["path"]
-    img = render_drive(gmap, planned, DriveResult(**{k: v for k, v in record["drive"].items() if k in fields}),
-                       width=width, title=f"{scenario.name}: {path_label(record)} driven")
-    return save_png(img, out)
+    drive = DriveResult(**{k: v for k, v in record["drive"].items() if k in fields})
+    title = f"{scenario.name}: {path_label(record)} driven"
+    out = save_png(render_drive(gmap, planned, drive, width=width, title=title), out)
+    return [out, *save_vector(drive_plot(gmap, planned, drive, title=title), out)]
 
 
 def bar_series(report: dict) -> list[dict]:
@@ -194,17 +231,16 @@ FAILED_NOTE = ("k/N: k of the N runs are in no mean (no path meeting G, a wall h
                "hatched: no run met G, the runs' own numbers; grey: the fallback's full DP-WA* path")
 
 
-def bars_figure(report: dict, out: Path) -> Path:
+def bars_figure(report: dict, out: Path) -> list[Path]:
     """Average gain and length per method and scenario (runs meeting G), spread bars, G dashed; the
-    legend under the axes; written as PNG and, beside it, PDF and SVG (vector)."""
+    legend under the axes; written as PNG and, beside it, PDF and SVG (vector); the files written."""
     from common.evaluation.vector import save_vector
 
     fig = bars_chart(report)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
-    save_vector(fig, out)
-    return out
+    return [out, *save_vector(fig, out)]
 
 
 def bars_chart(report: dict):

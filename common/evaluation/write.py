@@ -54,19 +54,19 @@ def write_report(out: Path, gmap, scenarios, chosen, methods: list[str], sites: 
         "vlm_sites": [{"site": v.get("details", {}).get("site"), "model": v.get("details", {}).get("model"),
                        "vision": v.get("details", {}).get("vision")} for v in vlm_sites],
         "runs": len(mine), "note": NOTE, "success": SUCCESS, "paper": NOT_BUNDLED}
-    figures = []
+    figures = []  # each figure's files: its PNG, then its PDF and SVG
     by, drawn = {}, {}
     for r in mine:
         by.setdefault((r["scenario"], r["method"]), r)  # the first run of each: the one driven
         drawn.setdefault((r["scenario"], r["method"], r.get("site")), r)  # and on each site: the ones drawn
     for s in chosen:
-        figures.append(paths_figure(gmap, s, [r for m in methods for (n, k, _), r in drawn.items()
-                                              if (n, k) == (s.name, m)], out / f"paths_{s.name}.png"))
+        figures += paths_figure(gmap, s, [r for m in methods for (n, k, _), r in drawn.items()
+                                          if (n, k) == (s.name, m)], out / f"paths_{s.name}.png")
         for m in DRIVEN:
             run = by.get((s.name, m))
             if run and run.get("drive") and (run.get("result") or {}).get("cells"):
-                figures.append(drive_figure(gmap, s, run, out / f"drive_{s.name}_{m}.png"))
-    figures.append(bars_figure(report, out / "bars.png"))
+                figures += drive_figure(gmap, s, run, out / f"drive_{s.name}_{m}.png")
+    figures += bars_figure(report, out / "bars.png")
     report["figures"] = [f.name for f in figures]
     write_atomic(out / "report.json", json.dumps(jsonable(report), indent=1, allow_nan=False).encode())
     write_atomic(out / "report.md", markdown(report, scenarios, chosen).encode())
@@ -102,9 +102,42 @@ def markdown(report: dict, scenarios, chosen) -> str:
     lines += ["## Model calls per subtask: latency and tokens", "",
               markdown_table(SUBTASK_HEADER, subtask_rows(report)) if report["subtasks"] else "(no SCoTT runs)", "",
               "## Figures", ""]
-    lines += [f"![{f}]({f})" for f in report["figures"]]
+    lines += figure_lines(report["figures"])
     lines += ["", "## Runs", "", markdown_table(RUNS_HEADER, runs_rows(report))]
     return "\n".join(lines) + "\n"
+
+
+def figure_groups(files: list[str]) -> list[tuple[str, list[str]]]:
+    """The report's figure files as (PNG, its vector versions: the files of the same name).
+
+    >>> figure_groups(["paths_path1.png", "paths_path1.pdf", "paths_path1.svg", "bars.png"])
+    [('paths_path1.png', ['paths_path1.pdf', 'paths_path1.svg']), ('bars.png', [])]
+    """
+    return [(png, [f for f in files if f != png and Path(f).stem == Path(png).stem])
+            for png in files if png.endswith(".png")]
+
+
+def figure_lines(files: list[str]) -> list[str]:
+    """report.md's figures: each PNG shown, its vector versions linked under it.
+
+    >>> figure_lines(["bars.png", "bars.pdf", "bars.svg"])
+    ['![bars.png](bars.png)', '', 'Vector: [bars.pdf](bars.pdf), [bars.svg](bars.svg)', '']
+    """
+    lines = []
+    for png, vector in figure_groups(files):
+        lines += [f"![{png}]({png})", ""]
+        lines += [f"Vector: {', '.join(f'[{f}]({f})' for f in vector)}", ""] if vector else []
+    return lines
+
+
+def figures_line(files: list[str], out: Path) -> str:
+    """The console's list of the figures: each PNG's path with the kinds of its vector versions.
+
+    >>> figures_line(["bars.png", "bars.pdf", "bars.svg"], Path("out"))
+    'out/bars.png (+ pdf, svg)'
+    """
+    return ", ".join(str(out / png) + (f" (+ {', '.join(Path(f).suffix[1:] for f in vector)})" if vector else "")
+                     for png, vector in figure_groups(files))
 
 
 def print_report(report: dict, console) -> None:

@@ -6,7 +6,8 @@ g along the executed trajectory against time (sampled at GAIN_HZ, each sample in
 gain colour), with the threshold G (drawn last, thin, so it shows where an average equals it),
 the planned path's average and the experienced (time) average, each in its own style; the line
 under the panel names each number (the executed path's waypoint average is the planners' measure
-over the waypoints driven through, comparable to the planned path's).
+over the waypoints driven through, comparable to the planned path's).  The lines and numbers
+(`gain_lines`, `drive_numbers`) are the vector version's too (common/evaluation/vector.py `drive_plot`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import cv2
 import numpy as np
 
 from common.gainmap import GainMap
-from common.render import FONT, INK, LEVEL_BGR, SHIFT, PathOverlay, heatmap_frame, render_heatmap
+from common.render import PathOverlay, render_heatmap
+from common.render_frame import heatmap_frame
+from common.render_style import FONT, INK, LEVEL_BGR, SHIFT
 from common.robot.result import GAIN_HZ, DriveResult
 
 PLANNED_BGR = (255, 0, 255)    # magenta, as the heatmap's first path
@@ -57,6 +60,42 @@ def render_drive(gmap: GainMap, planned, result: DriveResult, *, width: int = 80
     return np.vstack([img, _gain_panel(result, img.shape[1], f.left, f.plot_width, k)])
 
 
+def gain_lines(result: DriveResult) -> list[tuple]:
+    """The gain panel's horizontal lines: (value, colour BGR, legend name, dash px at 800 px (0: solid), width px
+    at 800 px), G last (drawn on top); the PNG and the vector figure (common/evaluation/vector.py) draw these.
+
+    >>> from types import SimpleNamespace
+    >>> [(name, dash) for _, _, name, dash, _ in gain_lines(SimpleNamespace(planned_gain=0.7, experienced_gain=0.6,
+    ...                                                                     threshold=0.65))]
+    [('planned avg', 10), ('experienced avg', 3), ('G', 6)]
+    """
+    return [(result.planned_gain, PLANNED_BGR, "planned avg", 10, 3),
+            (result.experienced_gain, EXPERIENCED_BGR, "experienced avg", 3, 2),
+            (result.threshold, THRESHOLD_BGR, "G", 6, 1)]
+
+
+SAID = {"planned avg": "planned path avg", "experienced avg": "experienced avg (over time)", "G": "G (threshold)"}
+
+
+def drive_numbers(result: DriveResult) -> tuple[list[str], list[str]]:
+    """The two lines of numbers under the gain panel: the gains named (G first), then the drive's collisions
+    and tracking error.
+
+    >>> from types import SimpleNamespace
+    >>> r = SimpleNamespace(planned_gain=0.7, experienced_gain=0.6, threshold=0.65, executed_path_gain=None,
+    ...                     collision_count=1, tracking_error_rms=0.012)
+    >>> drive_numbers(r)
+    (['G (threshold) 0.65', 'experienced avg (over time) 0.60', 'planned path avg 0.70'], \
+['1 collision', 'tracking error rms 1.2 cm'])
+    """
+    numbers = [f"{SAID[name]} {g:.2f}" for g, _, name, _, _ in gain_lines(result)[::-1] if g is not None]
+    if result.executed_path_gain is not None:
+        numbers.append(f"executed path avg (waypoints) {result.executed_path_gain:.2f}")
+    drive = [f"{result.collision_count} collision{'s' * (result.collision_count != 1)}",
+             f"tracking error rms {100 * result.tracking_error_rms:.1f} cm"]
+    return numbers, drive
+
+
 def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: float) -> np.ndarray:
     """g(t) along the executed trajectory, in the frame's horizontal extent."""
     scale, thick, row = 0.45 * k, max(1, round(k)), round(20 * k)
@@ -79,10 +118,7 @@ def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: floa
         v0 = min(v0, top + plot_h - 3)  # g = 0 still shows
         cv2.rectangle(panel, (u0, v0), (min(u0 + bar - 1, left + plot_w - 1), top + plot_h - 1),
                       LEVEL_BGR[int(round(g * 10))].tolist(), -1)
-    # (value, colour, legend name, dash px at 800 px (0 solid), width px at 800 px); G last: on top
-    lines = [(result.planned_gain, PLANNED_BGR, "planned avg", 10, 3),
-             (result.experienced_gain, EXPERIENCED_BGR, "experienced avg", 3, 2),
-             (result.threshold, THRESHOLD_BGR, "G", 6, 1)]
+    lines = gain_lines(result)
     for g, color, _, dash, w in lines:
         if g is not None:
             _line(panel, uv(0, g), uv(t_end, g), color, max(1, round(w * k)), round(dash * k))
@@ -103,13 +139,7 @@ def _gain_panel(result: DriveResult, width: int, left: int, plot_w: int, k: floa
         cv2.line(panel, (u, bottom), (u, bottom + round(5 * k)), INK, 1)
         _text(panel, f"{t:g}", (u, bottom + round(5 * k) + row / 2 + 2), scale, thick, "center")
     _text(panel, "t [s]", (left + plot_w + round(10 * k), bottom + round(5 * k) + row / 2 + 2), scale, thick)
-    said = {"planned avg": "planned path avg", "experienced avg": "experienced avg (over time)", "G": "G (threshold)"}
-    numbers = [f"{said[name]} {g:.2f}" for g, _, name, _, _ in lines[::-1] if g is not None]
-    if result.executed_path_gain is not None:
-        numbers.append(f"executed path avg (waypoints) {result.executed_path_gain:.2f}")
-    drive = [f"{result.collision_count} collision{'s' * (result.collision_count != 1)}",
-             f"tracking error rms {100 * result.tracking_error_rms:.1f} cm"]
-    for n, line in enumerate((numbers, drive)):
+    for n, line in enumerate(drive_numbers(result)):
         _text(panel, "   ".join(line), (left, height - (1.5 - n) * row - round(4 * k)), scale, thick)
     return panel
 

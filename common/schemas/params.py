@@ -21,7 +21,7 @@ WAIT_DEFAULT_S = 5.0
 WAIT_MAX_S = 8.0  # below Zenoh's 10 s default query timeout, so a waiting client never times out first
 MAX_HEATMAP_JOBS = 8
 MAX_HEATMAP_PATH = 64  # points of the heatmap's `path=` polyline (SCoTT's coarse path has far fewer)
-HEATMAP_WIDTH = (200, 4000)  # px: what the renderer draws (common/render.py takes its bounds from here)
+HEATMAP_WIDTH = (200, 4000)  # px: what the renderer draws (common/render_frame.py takes its bounds from here)
 MAX_TITLE = 200
 PAGE_DEFAULT, PAGE_MAX = 20, 100  # rows of a job listing: by default, at most
 REST_PARAMS = {"_raw"}  # the REST plugin forwards its own parameters with the selector

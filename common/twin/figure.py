@@ -16,7 +16,8 @@ import numpy as np
 
 from common.errors import InputError
 from common.gainmap import GainMap
-from common.render import FONT, INK, LEVEL_BGR, PathOverlay, render_heatmap
+from common.render import PathOverlay, render_heatmap
+from common.render_style import FONT, INK, LEVEL_BGR
 
 
 def render_uncertainty(gmap: GainMap, std_db, *, width: int = 800, sigma_db: float | None = None,

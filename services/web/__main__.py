@@ -32,11 +32,12 @@ import zenoh
 
 from common import keys, methods, schemas
 from common.errors import InputError, ScottError
-from common.render import LEVEL_RGB, PATH_BGR
+from common.render_style import LEVEL_RGB, PATH_BGR
 from services._runtime import MapFollower, Service, base_parser, guard
 from services.web.httpd import MAX_CONNECTIONS, WebServer
 from services.web.server import Actions, handler_class, method_catalogue
-from services.web.state import MAX_MEASURED, Hub, TwinState
+from services.web.hub import Hub
+from services.web.state import MAX_MEASURED, TwinState
 from transport.client import Client
 from transport.flags import http_url
 
@@ -214,7 +215,7 @@ class WebService:
 
 
 def _view(gmap) -> dict:
-    from services.web.state import map_view
+    from services.web.views import map_view
 
     return map_view(gmap, LEVEL_RGB)
 

@@ -39,7 +39,7 @@ from common.schemas import error, error_from, jsonable
 from common.twin.calibrate import uncertainty_from_msg
 from services._runtime import scene_cells
 from services.web.httpd import BoundedHandler
-from services.web.state import uncertainty_view
+from services.web.views import uncertainty_view
 from transport.session import attachment
 
 log = logging.getLogger("scott-dt")
@@ -158,7 +158,7 @@ class Actions:
         return self.client.heatmap(self.scene, **allowed)
 
     def uncertainty(self) -> dict:
-        """The current map's std (state.uncertainty_view) from the first reply the gain-map service signed;
+        """The current map's std (views.uncertainty_view) from the first reply the gain-map service signed;
         its size bounded by the scene's grid before it is read (as services._runtime.map_from_sample)."""
         key, cells = keys.gainmap(self.scene), scene_cells(self.scene)
         max_bytes = 8 * cells + (1 << 16)

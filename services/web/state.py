@@ -5,8 +5,9 @@ recent plan jobs part by part, the recent drive jobs, each robot's pose and the 
 current drive, its newest measurements and the paths of its current drive (the first and each
 replan), the services' health and the VLM sites.  Everything is bounded: jobs, drives, robots,
 trail points, measurements, paths and their points.  Every update returns the events it makes,
-`(name, data)`; `snapshot()` is the whole state, which a browser gets first on connect.  `Hub`
-couples the two to the connected browsers so that none misses an event or sees one twice.
+`(name, data)`; `snapshot()` is the whole state, which a browser gets first on connect.  Messages are
+kept as the page draws them (`services/web/views.py`); `Hub` (`services/web/hub.py`) couples the state
+to the connected browsers so that none misses an event or sees one twice.
 
 >>> st = TwinState("lab", robots=["r1"])
 >>> st.on_job("ab12", "progress", {"kind": "progress", "state": "running", "fraction": 0.5})[0][0]
@@ -20,91 +21,18 @@ couples the two to the connected browsers so that none misses an event or sees o
 from __future__ import annotations
 
 import collections
-import json
-import queue
-import threading
 import time
 
-import numpy as np
-
 from common import schemas
-from common.schemas import jsonable
+from services.web.views import gains_at, slim, slim_result, thinned
 
 LATE_AFTER_S = 0.5     # after a drive's result, a pose later than this on its clock belongs to that drive
 MAX_TRAIL = 20_000     # trajectory points kept per robot (300 s of simulated time at 10 Hz is 3,000)
-DROP = {"cells", "calls", "estimated"}  # big fields of results the page never draws
 MAX_LISTED = 256       # services, and VLM sites, a page lists: any client can declare tokens, a flood must not grow it
 MAX_ROBOTS = 32        # robots kept: any client can put on dt/<scene>/robot/<id>/..., a flood must not grow it
 MAX_MEASURED = 2000    # measurements drawn per robot, the newest (200 s of simulated time at 10 Hz)
 MAX_PATHS = 8          # paths kept per robot: its current drive's latest (the first, then each replan)
 MAX_DRAWN = 2000       # points of a kept path (a longer one is thinned, its ends kept)
-MAX_REPLANS = 64       # replans a drive's result lists to the page
-RESULT_BULK = ("trajectory", "gain_samples")  # drawn from the robot's entry, not sent with the result
-
-
-def sse(event: str, data) -> bytes:
-    """One server-sent event: its name and its data as one line of JSON (NaN as null).
-
-    >>> sse("pose", {"x": float("nan"), "y": 1})
-    b'event: pose\\ndata: {"x":null,"y":1}\\n\\n'
-    """
-    text = json.dumps(jsonable(data), separators=(",", ":"), allow_nan=False)
-    return f"event: {event}\ndata: {text}\n\n".encode()
-
-
-def slim(msg):
-    """A message without the fields the page does not draw (grid cells, call ledgers, estimates).
-
-    >>> slim({"result": {"path": [[0, 0]], "cells": [[1, 2]], "scott": {"calls": [1], "focus": {}}}})
-    {'result': {'path': [[0, 0]], 'scott': {'focus': {}}}}
-    """
-    if isinstance(msg, dict):
-        return {k: slim(v) for k, v in msg.items() if k not in DROP}
-    if isinstance(msg, list):
-        return [slim(v) for v in msg]
-    return msg
-
-
-def map_view(gmap, palette) -> dict:
-    """The map as the page draws it: cell levels 0..10 (-1 obstacle) and dB row by row from the
-    bottom (j = 0), the geometry in metres, the access points and the dB normalization.
-
-    >>> from common.gainmap import GainMap
-    >>> m = map_view(GainMap(0.5, (0.0, 0.0), np.array([[0.2, np.nan]])), [(0, 0, 0)] * 11)
-    >>> m["nx"], m["ny"], m["levels"], m["extent"], m["calibrated_from"]
-    (2, 1, [2, -1], [-0.25, 0.75, -0.25, 0.25], None)
-    """
-    ny, nx = gmap.shape
-    db = None
-    if gmap.gain_db is not None:
-        db = [None if not np.isfinite(v) else round(float(v), 1) for v in np.asarray(gmap.gain_db).ravel()]
-    aps = []
-    for ap in gmap.access_points:
-        pos = list(ap.get("position") or [ap.get("x"), ap.get("y"), ap.get("z")])
-        aps.append({"name": ap.get("name", ""), "x": pos[0], "y": pos[1], "z": pos[2] if len(pos) > 2 else None,
-                    "frequency_ghz": ap.get("frequency_ghz"), "power_dbm": ap.get("power_dbm")})
-    return {"version": gmap.version, "name": gmap.name, "resolution": gmap.resolution,
-            "origin": [float(v) for v in gmap.origin], "nx": nx, "ny": ny,
-            "extent": [round(float(v), 9) for v in gmap.extent], "levels": gmap.level.ravel().tolist(),
-            "gain_db": db, "access_points": aps, "normalization": gmap.normalization,
-            "palette": [list(c) for c in palette], "backend": (gmap.source or {}).get("backend"),
-            "calibrated_from": (gmap.source or {}).get("calibrated_from")}
-
-
-def uncertainty_view(msg: dict) -> dict:
-    """The calibrated map's posterior std as the page draws it (an uncertainty message's fields,
-    common/twin/calibrate.py): dB per cell, row by row from the bottom like `map_view`'s levels (None at
-    obstacles), and `sigma`, the largest (drawn as "the prior alone").
-
-    >>> v = uncertainty_view({"version": "ab", "std_db": np.array([[0.123, np.nan], [4.0, 2.0]]), "samples": 3})
-    >>> v["std"], v["sigma"], v["samples"]
-    ([0.12, None, 4.0, 2.0], 4.0, 3)
-    """
-    std = np.asarray(msg["std_db"], float)
-    finite = np.isfinite(std)
-    return {"version": msg.get("version"), "samples": msg.get("samples"), "cells": msg.get("cells"),
-            "sigma": float(std[finite].max()) if finite.any() else None,
-            "std": [round(float(v), 2) if ok else None for v, ok in zip(std.ravel(), finite.ravel())]}
 
 
 class TwinState:
@@ -151,7 +79,7 @@ class TwinState:
         if r is not None:
             traj = result.get("trajectory") or []
             if traj:  # the executed trajectory as the simulator recorded it replaces what the poses drew
-                gains = _gains_at(traj, result.get("gain_samples") or [])
+                gains = gains_at(traj, result.get("gain_samples") or [])
                 r["trail"] = [[round(p[1], 4), round(p[2], 4), g] for p, g in zip(traj, gains)][-MAX_TRAIL:]
             if traj:
                 last = traj[-1]
@@ -164,7 +92,7 @@ class TwinState:
             events.append(("robot", {"robot": robot, **r}))
         drive["robot"] = robot
         if result:
-            msg = {**msg, "result": _slim_result(result)}
+            msg = {**msg, "result": slim_result(result)}
         drive[part] = slim(msg)
         self.counts["drive"] += 1
         return [("drive", {"job": job, "robot": robot, "part": part, "msg": drive[part]})] + events
@@ -223,7 +151,7 @@ class TwinState:
         r = self._entry(robot)
         if r is None:
             return []
-        entry["path"] = _thinned(entry["path"], MAX_DRAWN)
+        entry["path"] = thinned(entry["path"], MAX_DRAWN)
         paths = r["paths"]
         new = not paths or paths[-1]["drive"] != entry["drive"] or entry["why"] == "start"
         if new:
@@ -296,124 +224,9 @@ def _robot() -> dict:
     return {"pose": None, "trail": [], "drive": None, "measured": [], "paths": []}
 
 
-def _slim_result(result: dict) -> dict:
-    """A drive's result as the page lists it: no trajectory, gain samples or measurement columns (the
-    robot's entry draws them), the latest MAX_REPLANS replans without their paths.
-
-    >>> _slim_result({"reached": True, "trajectory": [[0, 0, 0, 0]], "measurements": {"count": 2, "t": [0, 1]},
-    ...               "replans": [{"t": 1.0, "why": "shortfall", "path": [[0, 0]]}]})
-    {'reached': True, 'measurements': {'count': 2}, 'replans': [{'t': 1.0, 'why': 'shortfall'}]}
-    """
-    out = {k: v for k, v in result.items() if k not in RESULT_BULK}
-    if isinstance(out.get("measurements"), dict):
-        out["measurements"] = {k: v for k, v in out["measurements"].items() if k not in ("t", "x", "y", "gain_db")}
-    if isinstance(out.get("replans"), list):
-        out["replans"] = [{k: v for k, v in p.items() if k != "path"} if isinstance(p, dict) else p
-                          for p in out["replans"][-MAX_REPLANS:]]
-    return out
-
-
-def _thinned(path: list, most: int) -> list:
-    """At most `most` points of a path, evenly spaced, its first and last kept.
-
-    >>> _thinned([[k, 0] for k in range(10)], 4)
-    [[0, 0], [3, 0], [6, 0], [9, 0]]
-    """
-    if len(path) <= most:
-        return path
-    step = (len(path) - 1) / (most - 1)
-    return [path[round(k * step)] for k in range(most)]
-
-
 def _upsert(store: collections.OrderedDict, key: str, keep: int, empty: dict) -> dict:
     if key not in store:
         store[key] = empty
         while len(store) > keep:
             store.popitem(last=False)
     return store[key]
-
-
-def _gains_at(traj: list, samples: list) -> list:
-    """The gain the robot experienced at each trajectory point: the latest gain sample at or before it.
-
-    >>> _gains_at([[0, 0, 0, 0], [0.5, 0, 0, 0], [1.0, 0, 0, 0]], [[0.0, 0.6], [0.8, 0.9]])
-    [0.6, 0.6, 0.9]
-    """
-    out, k = [], 0
-    for p in traj:
-        while k + 1 < len(samples) and samples[k + 1][0] <= p[0] + 1e-9:
-            k += 1
-        out.append(samples[k][1] if samples else None)
-    return out
-
-
-class Hub:
-    """The state and the browsers' event queues under one lock: a browser that connects gets the
-    snapshot and then every later event, in order; one that cannot keep up is dropped (its
-    EventSource reconnects and starts again from a snapshot).  Events are encoded once, under the
-    lock (the state goes on changing), and the same bytes go to every queue.
-
-    >>> hub = Hub(TwinState("lab"))
-    >>> q = hub.connect({"read_only": True})
-    >>> _ = hub.update("on_health", "solver", "solver-1", False, 1.0)
-    >>> [q.get().split(b"\\n")[0] for _ in range(3)]
-    [b'event: hello', b'event: snapshot', b'event: health']
-    """
-
-    def __init__(self, state: TwinState, max_queue: int = 10_000):
-        self.state, self.max_queue = state, max_queue
-        self.lock = threading.Lock()
-        self.clients: set[queue.Queue] = set()
-
-    def update(self, method: str, *args) -> list:
-        """Apply `state.<method>(*args)` and send its events to every browser."""
-        with self.lock:
-            events = getattr(self.state, method)(*args)
-            if self.clients:
-                data = [sse(name, body) for name, body in events]
-                for q in list(self.clients):
-                    for d in data:
-                        try:
-                            q.put_nowait(d)
-                        except queue.Full:
-                            self.clients.discard(q)
-                            _close(q)
-                            break
-        return events
-
-    def connect(self, hello: dict) -> queue.Queue:
-        """A new browser's queue: `hello` (the page's settings), the snapshot, then live events."""
-        q: queue.Queue = queue.Queue(self.max_queue)
-        with self.lock:
-            q.put(sse("hello", hello))
-            q.put(sse("snapshot", self.state.snapshot()))
-            self.clients.add(q)
-        return q
-
-    def disconnect(self, q: queue.Queue) -> None:
-        with self.lock:
-            self.clients.discard(q)
-
-    def close(self) -> None:
-        with self.lock:
-            for q in self.clients:
-                _close(q)
-            self.clients.clear()
-
-    def snapshot(self) -> dict:
-        """The state as JSON-able data (a copy: safe to encode outside the lock)."""
-        with self.lock:
-            return jsonable(self.state.snapshot())
-
-
-def _close(q: queue.Queue) -> None:
-    """Tell the queue's reader to end: a None, after dropping what does not fit."""
-    while True:
-        try:
-            q.put_nowait(None)
-            return
-        except queue.Full:
-            try:
-                q.get_nowait()
-            except queue.Empty:
-                pass

@@ -1,21 +1,16 @@
 """The twin in a real browser: Debian's chromium, headless, driven by selenium against the launcher's system
 (every service of deploy/services.py, the web service among them).  What the page shows is read from its
-DOM and its canvas, and from screenshots (saved under $SCOTT_DT_SCREENSHOTS when set)."""
+DOM and its canvas, and from screenshots (tests/e2e/browser.py).  The web service attacked without a
+browser: tests/e2e/test_web_attacks.py."""
 
-import http.client
 import json
 import os
-import shutil
 import signal
-import socket
-import struct
 import subprocess
 import sys
-import tempfile
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -24,44 +19,21 @@ import pytest
 from common import keys, schemas
 from common.scenarios import PAPER_SCENARIOS
 from deploy.launcher import free_port
-from tests.e2e.conftest import ROOT, cli, wait_for
-from tests.test_web_bounds import answer, closed_by_server, raw
+from tests.e2e.browser import (canvas_pixel, chromium, click_map, count_pixels, job_row, rows, screenshot, set_field,
+                               submit, until)
+from tests.e2e.conftest import ROOT, cli
 
 P1 = PAPER_SCENARIOS["path1"]
 SMALL = {"n_areas": "2", "max_rounds": "1", "max_coarse": "4"}  # few model calls: CI time, not quality
-CHROME_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--window-size=1500,1250"]
-
-
-def _chromium():
-    try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        webdriver = None
-    paths = shutil.which("chromium"), shutil.which("chromedriver")
-    if webdriver is None or None in paths:
-        if os.environ.get("CI"):  # CI installs them (deploy/setup.sh, the test extra): missing must fail
-            pytest.fail("the browser test needs selenium, chromium and chromium-driver")
-        pytest.skip("needs selenium (pip), chromium and chromium-driver (apt)")
-    return webdriver, Service, paths
 
 
 @pytest.fixture(scope="module")
 def browser_factory():
-    webdriver, Service, (chromium, driver) = _chromium()
-    opened = []
+    new, opened = chromium(), []
 
     def open_browser():
-        options = webdriver.ChromeOptions()
-        options.binary_location = chromium
-        options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-        for flag in CHROME_FLAGS + [f"--user-data-dir={tempfile.mkdtemp(prefix='scott-web-')}"]:
-            options.add_argument(flag)
-        b = webdriver.Chrome(service=Service(driver), options=options)  # no selenium-manager download
-        opened.append(b)
-        return b
+        opened.append(new())
+        return opened[-1]
 
     yield open_browser
     for b in opened:
@@ -74,54 +46,6 @@ def page(system, browser_factory):
     b.get(system.web_url)
     until(b, "return twin.state.map && document.querySelectorAll('#services li').length > 10", 20, "map and services")
     return b
-
-
-def until(b, script, timeout, what):
-    """Wait for a page condition (a JS expression's value); returns it."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = b.execute_script(script)
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"the page shows {what} within {timeout:g} s"
-        time.sleep(0.1)
-
-
-def rows(b, selector):
-    return b.execute_script(f"return [...document.querySelectorAll({json.dumps(selector)})].map(e => "
-                            "({...e.dataset, text: e.innerText}))")
-
-
-def screenshot(b, name) -> np.ndarray:
-    png = b.get_screenshot_as_png()
-    if os.environ.get("SCOTT_DT_SCREENSHOTS"):
-        out = Path(os.environ["SCOTT_DT_SCREENSHOTS"])
-        out.mkdir(parents=True, exist_ok=True)
-        (out / f"{name}.png").write_bytes(png)
-    return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-
-
-def click_map(b, x, y):
-    from selenium.webdriver.common.action_chains import ActionChains
-
-    canvas = b.find_element("id", "map")
-    dx, dy = b.execute_script("const c = document.getElementById('map'), [u, v] = twin.frame.px(arguments[0], arguments[1]);"
-                              "return [Math.round(u - c.clientWidth / 2), Math.round(v - c.clientHeight / 2)]", x, y)
-    ActionChains(b).move_to_element_with_offset(canvas, dx, dy).click().perform()
-
-
-def set_field(b, selector, value):
-    b.execute_script("const e = document.querySelector(arguments[0]); e.value = arguments[1];"
-                     "e.dispatchEvent(new Event('change'))", selector, value)
-
-
-def submit(b, form):
-    b.find_element("css selector", f"#{form} button[type=submit]").click()
-
-
-def job_row(b, job):
-    found = [r for r in rows(b, "#jobs li") if r["job"] == job]
-    return found[0] if found else None
 
 
 @pytest.fixture(scope="module")
@@ -329,22 +253,6 @@ def test_scott_dt_view_prints_the_systems_page(system):
     assert urllib.request.urlopen(system.web_url, timeout=5).status == 200
 
 
-def count_pixels(b, rgb) -> int:
-    """Canvas pixels of exactly that colour."""
-    return b.execute_script("""
-        const c = document.getElementById('map'), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data, [r, g, b] = arguments[0];
-        let n = 0;
-        for (let k = 0; k < d.length; k += 4) if (d[k] === r && d[k + 1] === g && d[k + 2] === b) n++;
-        return n;""", rgb)
-
-
-def canvas_pixel(b, x, y):
-    """The canvas's colour at map point (x, y) (device pixels)."""
-    return b.execute_script("""
-        const c = document.getElementById('map'), s = c.width / c.clientWidth, [u, v] = twin.frame.px(arguments[0], arguments[1]);
-        return [...c.getContext('2d').getImageData(Math.round(u * s), Math.round(v * s), 1, 1).data].slice(0, 3);""", x, y)
-
-
 def test_measurements_the_calibrated_map_its_uncertainty_and_each_replan_live(system, page, client, tmp_path):
     """A batch of measurements and two followed paths of r2, put as the robot service puts them: the page draws the
     dots in their gain's colour, the map calibrated from them, its std on the toggle, the paths and their list."""
@@ -424,88 +332,3 @@ def test_measurements_the_calibrated_map_its_uncertainty_and_each_replan_live(sy
 def test_the_page_raised_no_script_error(page):
     errors = [e for e in page.get_log("browser") if e["level"] == "SEVERE" and e.get("source") == "javascript"]
     assert errors == []
-
-
-# -- the real web service attacked: who calls, bodies, connections (issue 20 §2, §3) ---------------------------
-def web_port(system) -> int:
-    return int(system.web_url.rstrip("/").rpartition(":")[2])
-
-
-def threads_of(pid: int) -> int:
-    return len(os.listdir(f"/proc/{pid}/task"))
-
-
-def test_the_web_service_refuses_a_rebound_host_and_a_foreign_origin(system, client):
-    port, active = web_port(system), client.get_one(keys.VLM_CONFIG)["active"]
-    body = json.dumps({"site": "cloud" if active != "cloud" else "edge"})
-
-    def send(method, path, headers):
-        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        conn.request(method, path, body if method == "POST" else None, {"Content-Type": "application/json", **headers})
-        r = conn.getresponse()
-        out = r.status, json.loads(r.read())
-        conn.close()
-        return out
-
-    rebound = {"Host": f"rebound.example:{port}"}  # a page of rebound.example, its name rebound to 127.0.0.1
-    for method, path, headers, code in (("POST", "/api/vlm", rebound, "foreign_host"),
-                                        ("POST", "/api/vlm", {"Origin": "http://attacker.example"}, "foreign_origin"),
-                                        ("GET", "/api/state", rebound, "foreign_host")):  # nor read the twin
-        status, reply = send(method, path, headers)
-        assert (status, reply["error"]) == (403, code), (method, headers)
-    assert client.get_one(keys.VLM_CONFIG)["active"] == active  # the VLM site was not switched
-    assert send("GET", "/api/state", {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"})[0] == 200
-
-
-def test_the_web_service_bounds_every_body_whatever_content_length_says(system):
-    port = web_port(system)
-    rss0 = int(Path(f"/proc/{system.pid('web-1')}/statm").read_text().split()[1])
-    for length, status, code in (("-1", 400, "bad_length"), ("abc", 400, "bad_length"), (None, 411, "length_required"),
-                                 ("200000000", 413, "too_large")):
-        head = (f"POST /api/plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-                + (f"Content-Length: {length}\r\n" if length else "") + "\r\n")
-        got = answer(raw(port, head.encode() + b'{"start": [0, 0]}'))
-        assert (got[0], got[1]["error"]) == (status, code), length
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:  # -1, then a large body: not read to EOF
-        s.sendall(f"POST /api/plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-                  "Content-Length: -1\r\n\r\n".encode())
-        assert answer(s.recv(65536))[0] == 400
-        try:
-            for _ in range(200):
-                s.sendall(b"x" * 1_000_000)
-        except OSError:
-            pass  # the service closed the connection
-    rss1 = int(Path(f"/proc/{system.pid('web-1')}/statm").read_text().split()[1])
-    print(f"web-1 resident memory {rss0 * 4 / 1024:.0f} -> {rss1 * 4 / 1024:.0f} MiB")
-    assert (rss1 - rss0) * 4096 < 50e6  # the 200 MB were not kept (before: 589 MB peak)
-    assert urllib.request.urlopen(system.web_url + "api/state", timeout=10).status == 200
-
-
-def test_300_idle_sockets_cost_the_web_service_no_thread_and_are_closed(system):
-    port, pid = web_port(system), system.pid("web-1")
-    threads0 = threads_of(pid)
-    idle = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in range(300)]
-    time.sleep(1.0)
-    threads = threads_of(pid)
-    print(f"300 idle sockets: web-1 threads {threads0} -> {threads}")
-    assert threads <= threads0 + 5  # before: one thread each (321)
-    assert urllib.request.urlopen(system.web_url + "api/state", timeout=10).status == 200  # during the attack
-    wait_for(lambda: all(closed_by_server(s) for s in idle), 60, "the idle sockets closed by the web service")
-    for s in idle:
-        s.close()
-
-
-def test_half_sent_requests_leave_no_traceback_in_the_web_services_log(system):
-    port, log = web_port(system), system.log_dir / "web-1.log"
-    lines0 = log.read_text(errors="replace").count("\n")
-    halves = [f"POST /api/plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-              "Content-Length: 100\r\n\r\n{\"start\"", f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nAccept:",
-              f"GET /api/state HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n"]  # then gone before the answer
-    for k in range(150):
-        with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # a reset, not a FIN
-            s.sendall(halves[k % 3].encode())
-    time.sleep(2.0)
-    assert urllib.request.urlopen(system.web_url + "api/state", timeout=10).status == 200
-    new = log.read_text(errors="replace").splitlines()[lines0:]
-    assert not [line for line in new if "Traceback" in line or "Error" in line], new[:20]
