@@ -181,6 +181,7 @@ services:
       SCOTT_DT_SCENE: ${SCOTT_DT_SCENE:-lab}
       SCOTT_DT_METHOD: dpwastar
       SCOTT_DT_JOB_WORKERS: '16'
+      MALLOC_ARENA_MAX: '2'
       SCOTT_VLM_ORDER: ${SCOTT_VLM_ORDER:-edge,cloud}
       SCOTT_DT_STATE_DIR: /var/lib/scott-dt
       SCOTT_DT_ZENOH_CONFIG: ${SCOTT_DT_COMPOSE_ZENOH_CONFIG:-}

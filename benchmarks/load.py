@@ -3,14 +3,18 @@ the bundled model, and a burst above capacity that must be refused cleanly with 
 
     .venv/bin/python -m benchmarks.load [--clients 50] [--queries 20] [--jobs 10000] [--scott 3]
                                         [--burst 256] [--max-queued 64] [--solvers 2] [--settle 5000]
+                                        [--settle-s 210]
 
 1. classical: `--clients` threads x `--queries` each of A*, N-WA*, DP-WA* on the paper scenarios
    (the fast cases), through the planner key with `wait=true` (a handle is followed to its end);
    throughput over the wall time, p50/p99 of submit -> done, errors by code.
 2. memory: `--jobs` more classical jobs (16 clients; 0 skips it); RSS of the planner and each solver
    (/proc/<pid>/status VmRSS) before phase 1 and after this one, with the ratio, and the planner's
-   RSS every 10 s of this run as jobs done:MB, and its RSS after the first --settle (5000) jobs vs at
-   the end: the ratio, and whether it is within 5 % (flat).
+   RSS every 10 s of this run as jobs done:MB, and its RSS after the first --settle (5000) jobs and
+   --settle-s seconds vs at the end: the ratio, and whether it is within 5 % (flat).  The seconds: Zenoh
+   keeps each get's timer until the get's timeout however soon it was answered (benchmarks/results/
+   load.md), so the planner's memory fills for its first solve timeout (180 s) of jobs; the default
+   waits that and half a minute before it calls what follows the steady state.
 3. SCoTT: `--scott` SCoTT-DP-WA* jobs at once on the real edge model (services/modelserver), few
    model calls each; latency p50 and errors.
 4. above capacity: `--burst` submits without waiting, from 32 threads, of a DP-WA* query that runs
@@ -36,11 +40,13 @@ from common.errors import ScottError
 from common.scenarios import PAPER_SCENARIOS
 from deploy.launcher import Launcher, free_port
 from deploy.services import SERVICES
+from services.planner.__main__ import SOLVE_TIMEOUT_S
 
 METHODS = ("astar", "nwastar", "dpwastar")
 NEEDED = ("gainmap", "planner", "solver", "heatmap", "modelserver", "vlm")  # the rest only competes for CPU
 SMALL = {"n_areas": 2, "max_rounds": 1, "max_coarse": 4, "compare": "false"}
 HARD = dict(start=(1.5, -1.0), goal=(-1.5, -1.0), threshold=0.75)  # DP-WA* cannot prove it: runs its budget
+RSS_EVERY_S = 10.0  # seconds between the memory run's RSS samples
 
 
 def rss_mb(pid: int | None) -> float | None:
@@ -58,21 +64,23 @@ def rss_mb(pid: int | None) -> float | None:
     return None
 
 
-def sample_rss(pid: int, done: threading.Event, series: list, jobs=lambda: None, every_s: float = 10.0) -> None:
+def sample_rss(pid: int, done: threading.Event, series: list, jobs=lambda: None, every_s: float = RSS_EVERY_S) -> None:
     """(jobs(), the process's RSS in MB) into `series` every `every_s` until `done`, and once at the end."""
     while not done.wait(every_s):
         series.append((jobs(), rss_mb(pid)))
     series.append((jobs(), rss_mb(pid)))
 
 
-def flatness(series: list[tuple[int, float | None]], settle: int) -> tuple[int, float, int, float] | None:
-    """(jobs, RSS) at the first sample after `settle` jobs and at the last one: the long run is flat
-    when the last RSS is within 5 % of the first (None: no sample after `settle`).
+def flatness(series: list[tuple[int, float | None]], settle: int, skip: int = 0) -> tuple[int, float, int, float] | None:
+    """(jobs, RSS) at the first sample after `settle` jobs and the first `skip` samples, and at the last one:
+    the long run is flat when the last RSS is within 5 % of the first (None: no such sample).
 
     >>> flatness([(900, 150.0), (5100, 180.0), (9000, 183.0), (10000, 184.0)], 5000)
     (5100, 180.0, 10000, 184.0)
+    >>> flatness([(900, 150.0), (5100, 180.0), (9000, 183.0), (10000, 184.0)], 5000, skip=2)
+    (9000, 183.0, 10000, 184.0)
     """
-    after = [(n, v) for n, v in series if n >= settle and v]
+    after = [(n, v) for n, v in series[skip:] if n >= settle and v]
     return (*after[0], *after[-1]) if after else None
 
 
@@ -197,6 +205,8 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=0, help="classical jobs of the memory run (e.g. 10000; 0 skips)")
     p.add_argument("--settle", type=int, default=5000,
                    help="jobs of the memory run before its flatness is measured (RSS then vs at the end)")
+    p.add_argument("--settle-s", type=float, default=SOLVE_TIMEOUT_S + 30.0,
+                   help="and seconds of it: the planner's solve timeout and half a minute (its gets' timers)")
     p.add_argument("--scott", type=int, default=3, help="concurrent SCoTT jobs on the bundled model (0 skips)")
     p.add_argument("--burst", type=int, default=256, help="submits of the above-capacity run (0 skips)")
     p.add_argument("--max-queued", type=int, default=64, help="the planner's --max-queued for this run")
@@ -262,10 +272,11 @@ def report(args, out: dict, before: dict, after: dict) -> None:
         series = out["planner_rss_series"]
         print(f"\nplanner RSS (MB) every 10 s of the memory run, as jobs done:MB: "
               f"{', '.join(f'{n}:{v:.0f}' for n, v in series if v)}")
-        flat = flatness(series, min(args.settle, args.jobs // 2))
+        flat = flatness(series, min(args.settle, args.jobs // 2), skip=int(args.settle_s // RSS_EVERY_S))
         if flat:
             n0, v0, n1, v1 = flat
-            print(f"planner RSS {v0:.1f} MB after the first {n0} jobs, {v1:.1f} MB at {n1}: x{v1 / v0:.3f}, "
+            print(f"planner RSS {v0:.1f} MB after the first {n0} jobs ({args.settle_s:g} s), {v1:.1f} MB at {n1}: "
+                  f"x{v1 / v0:.3f}, "
                   f"{'within' if v1 <= 1.05 * v0 else 'NOT within'} 5 %")
     if "busy" in out:
         r = out["busy"]

@@ -145,7 +145,9 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("robot", "services.robot", env={"SCOTT_DT_ROBOTS": "r1,r2"},
                 grants={"declare_queryable": (ROBOTS, DRIVES), "put": (ROBOTS, DRIVES)},
                 about="the simulated robots and their drives"),
-    ServiceSpec("planner", "services.planner", env={"SCOTT_DT_METHOD": methods.DEFAULT, "SCOTT_DT_JOB_WORKERS": "16"},
+    # MALLOC_ARENA_MAX: glibc's arenas for its many threads, 2 rather than 8 per core (benchmarks/results/load.md)
+    ServiceSpec("planner", "services.planner", env={"SCOTT_DT_METHOD": methods.DEFAULT, "SCOTT_DT_JOB_WORKERS": "16",
+                                                    "MALLOC_ARENA_MAX": "2"},
                 compose_env={"SCOTT_VLM_ORDER": "${SCOTT_VLM_ORDER:-edge,cloud}",
                              "SCOTT_DT_STATE_DIR": "/var/lib/scott-dt"},
                 grants={"declare_queryable": (PLAN, ASK, JOBS, keys.VLM_CONFIG), "put": (JOBS, DRIVE_CANCEL),

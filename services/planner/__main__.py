@@ -44,6 +44,10 @@ from services.planner.solvers import SolverPool
 from services.planner.vlm import VlmSites
 
 IDENTITY = ("request_id", "client")  # a submit's idempotency key, not a method parameter
+# A solve's get timeout.  Zenoh keeps each get's timer task (~0.5 kB) until the timeout, however soon the
+# answer came, so the planner holds jobs/s x this many: 600 s made its RSS climb for 10 minutes of a long
+# run (benchmarks/results/load.md).  DP-WA*'s largest budget and a minute more bounds a solve.
+SOLVE_TIMEOUT_S = methods.cli_params()["time_limit"].hi + 60.0
 
 
 def submit_context(query, params: dict) -> bytes:
@@ -144,8 +148,10 @@ def main(argv=None) -> int:
                         "(env SCOTT_DT_SOLVER_WAIT)")
     p.add_argument("--keep", type=int, default=int(env("SCOTT_DT_KEEP_JOBS", "1000")),
                    help="finished jobs kept for later fetching (env SCOTT_DT_KEEP_JOBS)")
-    p.add_argument("--solve-timeout", type=float, default=float(env("SCOTT_DT_SOLVE_TIMEOUT", "600")),
-                   help="seconds a solve may take (env SCOTT_DT_SOLVE_TIMEOUT)")
+    p.add_argument("--solve-timeout", type=float, default=float(env("SCOTT_DT_SOLVE_TIMEOUT", SOLVE_TIMEOUT_S)),
+                   help=f"seconds a solve may take (default {SOLVE_TIMEOUT_S:g}: DP-WA*'s largest budget and a "
+                        f"minute more; each solve's get holds ~0.5 kB in Zenoh for this long, answered or not; "
+                        f"env SCOTT_DT_SOLVE_TIMEOUT)")
     p.add_argument("--vlm-order", default=env("SCOTT_VLM_ORDER", "edge,cloud"),
                    help="VLM sites, active first, then the failover order, until a put on dt/vlm/config "
                         "(kept in --state-dir) says otherwise (env SCOTT_VLM_ORDER)")
