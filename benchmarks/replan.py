@@ -2,7 +2,8 @@
 the way, driven by the real services (launcher), without replanning, replanning on a stale map, and
 replanning on the calibrated map.
 
-    .venv/bin/python -m benchmarks.replan [--seeds N] [--out PATH] [--no-realtime]
+    .venv/bin/python -m benchmarks.replan [--seeds N] [--threshold G] [--variants V ...] [--out PATH]
+                                          [--no-realtime]
 
 Variants (common/evaluation/replan.py for the scenario):
 - none: the drive as planned, no replanning;
@@ -17,12 +18,22 @@ runs as wall time and a planning second is a driving second.  A trip meets G whe
 when DP-WA* on the truth after the failure finds a rest from the robot's waypoint at the failure with the
 surplus measured so far (from the `none` drive).  Failure to new path: from the first measurement after the
 AP went off to the sim time the mission adopted the first replan after it (and the wall seconds of that
-plan).  Writes benchmarks/results/replan.md and replan.png (seed 0, calibrated).
+plan); split in two: failure to the twin knows (the first replan on a map whose calibration has the access
+point off: the gain-map service judges it on the newest readings, common/twin/aps.py, so this waits until
+the readings differ from the prior by about 12 dB), and the twin knows to on the new path.  Writes benchmarks/results/replan.md and replan.png (seed 0, calibrated); every drive's record to
+out/replan-bench-G<G>/drive-<variant>-<seed>.json.
+
+--threshold replaces path1's G (0.7).  At 0.7 the trip after the failure is, on the twin's best knowledge
+(ap1 known off, the shadowing not), not feasible: DP-WA* on the prior with ap1 off, from a third of the
+route, finds no rest in 120 s, while at 0.6 it proves one of 15.4 m in 0.6 s; lab-2ap's prior spans only
+17.6 dB (two access points), so where ap1 alone served, the map with it off reads about 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
 import statistics
 import time
@@ -69,21 +80,26 @@ def one(client: Client, route, sc, ap: int, seed: int, replan: bool, realtime: b
     off = d["measurements"]["truth"]["events"][0]["at_s"]
     seen = min(t for t in d["measurements"]["t"] if t >= off)  # the first measurement after the failure
     after = [r for r in d.get("replans") or [] if r["adopted_t"] is not None and r["t"] >= off]
+    knows = [r for r in d.get("replans") or [] if r.get("access_points_off")]  # replans on a map with it off
     row = {"seed": seed, "gain": d["trip"]["experienced_gain"], "meets": d["trip"]["meets"],
            "length": d["driven_length"], "reached": d["reached"], "replans": len(d.get("replans") or []),
            "adopted": sum(r["adopted_t"] is not None for r in d.get("replans") or []), "off": off,
            "to_path_s": round(after[0]["adopted_t"] - seen, 3) if after else None,
            "plan_s": after[0]["plan_s"] if after else None, "why": after[0]["why"] if after else None,
-           "drive": d}
+           "knows_s": round(knows[0]["t"] - seen, 3) if knows else None,
+           "knows_to_path_s": round(knows[0]["adopted_t"] - knows[0]["t"], 3)
+           if knows and knows[0]["adopted_t"] is not None else None, "drive": d}
     print(f"  seed {seed}: gain {row['gain']:.3f} meets {row['meets']} length {row['length']:.2f} m "
-          f"replans {row['replans']} to path {row['to_path_s']} s (plan {row['plan_s']} s, {row['why']})", flush=True)
+          f"replans {row['replans']} to path {row['to_path_s']} s (plan {row['plan_s']} s, {row['why']}; "
+          f"twin knows after {row['knows_s']} s, on its path {row['knows_to_path_s']} s later)", flush=True)
     return row
 
 
 def table(rows: dict, feasible: dict, G: float) -> list[str]:
     lines = ["| variant | meets G (of feasible) | meets G (all) | exp. gain (median) | trip length m (median) | "
-             "replans (median, adopted) | failure -> new path, sim s (median, max) | its plan, wall s (median) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "replans (median, adopted) | failure -> new path, sim s (median, max) | its plan, wall s (median) | "
+             "failure -> the twin knows, sim s (median, max) | twin knows -> on the new path, sim s (median, max) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for v in VARIANTS:
         rs = rows.get(v) or []
         if not rs:
@@ -95,18 +111,24 @@ def table(rows: dict, feasible: dict, G: float) -> list[str]:
         lines.append(f"| {v} | {sum(r['meets'] for r in ok)}/{len(ok)} | {sum(r['meets'] for r in rs)}/{len(rs)} | "
                      f"{med(r['gain'] for r in rs):.3f} (G = {G:g}) | {med(r['length'] for r in rs):.2f} | "
                      f"{med(r['replans'] for r in rs):g}, {med(r['adopted'] for r in rs):g} | "
-                     + (f"{med(lat):.2f}, {max(lat):.2f} ({len(lat)} drives) | {med(plans):.2f} |" if lat else "- | - |"))
+                     + (f"{med(lat):.2f}, {max(lat):.2f} ({len(lat)} drives) | {med(plans):.2f} |" if lat else "- | - |")
+                     + "".join(f" {med(xs):.2f}, {max(xs):.2f} ({len(xs)}) |" if xs else " - |" for xs in (
+                         [r[k] for r in rs if r.get(k) is not None] for k in ("knows_s", "knows_to_path_s"))))
     return lines
 
 
 def main(argv=None) -> None:
     ap_ = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap_.add_argument("--seeds", type=int, default=10)
+    ap_.add_argument("--threshold", type=float, default=None, help="G instead of path1's")
+    ap_.add_argument("--variants", nargs="+", choices=VARIANTS, default=VARIANTS)
     ap_.add_argument("--out", type=Path, default=RESULTS)
     ap_.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=True)
     args = ap_.parse_args(argv)
     scene, prior, sc = load_scene(SCENE), default_gainmap(SCENE), load_scenarios()["path1"]
-    logs = Path("out") / "replan-bench"
+    if args.threshold is not None:
+        sc = dataclasses.replace(sc, threshold=args.threshold)
+    logs = Path("out") / f"replan-bench-G{sc.threshold:g}"
     rows: dict[str, list] = {v: [] for v in VARIANTS}
     feasible, notes = {}, {}
     t0 = time.time()
@@ -115,11 +137,12 @@ def main(argv=None) -> None:
             route = c.plan(SCENE, sc.start, sc.goal, sc.threshold, "dpwastar")["result"]["path"]
             ap = serving_ap(scene, route)
             for seed in range(args.seeds):
-                for v in variants:
+                for v in (v for v in variants if v in args.variants):
                     print(f"{v}:", flush=True)
                     if calibrate:
                         reset(c, prior)
                     rows[v].append(one(c, route, sc, ap, seed, v != "none", args.realtime))
+                    (logs / f"drive-{v}-{seed}.json").write_text(json.dumps(rows[v][-1]["drive"]))
                     if v == "none":
                         d = rows[v][-1]["drive"]
                         f = feasible_after(scene, prior, failure_truth(ap, seed), rows[v][-1]["off"],
@@ -134,24 +157,26 @@ def main(argv=None) -> None:
 
 
 def write(args, rows, feasible, notes, sc, ap, t0) -> None:
+    flags = f" --threshold {args.threshold:g}" if args.threshold is not None else ""
     lines = ["# The plan follows: an access point off a third of the way", "",
-             f"`python -m benchmarks.replan --seeds {args.seeds}`{'' if args.realtime else ' --no-realtime'}, "
+             f"`python -m benchmarks.replan --seeds {args.seeds}{flags}`{'' if args.realtime else ' --no-realtime'}, "
              f"{time.strftime('%Y-%m-%d %H:%M')}, {time.time() - t0:.0f} s.  path1 (G = {sc.threshold:g}) in "
              f"{SCENE}, DP-WA*'s route on the prior, ap{ap} (its serving access point) off at 1/3 of the planned "
              "drive; truth: 4 dB shadowing (L = 1 m), 1 dB noise, seed = the row's.  "
              + ("Drives paced to the wall clock." if args.realtime else
                 "Drives not paced: sim time runs faster than wall time."), "",
              *table(rows, feasible, sc.threshold), "",
-             "Feasible after the failure (DP-WA* on the truth from the robot's waypoint with the measured surplus): "
-             + ", ".join(f"seed {s}: {'yes' if f else 'no'} (S = {notes[s]['surplus']:+.1f})"
-                         for s, f in feasible.items()), "",
+             "Feasible after the failure (DP-WA* on the truth from the robot's waypoint with the measured surplus, "
+             "60 s; and on the twin's best knowledge -- the prior with the access point off, no shadowing --, 20 s): "
+             + ", ".join(f"seed {s}: {'yes' if f else 'no'} (S = {notes[s]['surplus']:+.1f}; twin: "
+                         f"{'yes' if notes[s]['twin_feasible'] else 'no'})" for s, f in feasible.items()), "",
              "Per drive: variant, seed, experienced gain, meets G, trip length, replans (adopted), failure -> new "
-             "path [sim s], its plan [wall s], why.", ""]
+             "path [sim s], its plan [wall s], why; failure -> the twin knows, twin knows -> on its path [sim s].", ""]
     for v in VARIANTS:
         for r in rows[v]:
             lines.append(f"- {v} {r['seed']}: {r['gain']:.3f} {'meets' if r['meets'] else 'misses'} "
                          f"{r['length']:.2f} m, {r['replans']} ({r['adopted']}), {r['to_path_s']}, {r['plan_s']}, "
-                         f"{r['why']}")
+                         f"{r['why']}; {r['knows_s']}, {r['knows_to_path_s']}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
 

@@ -88,8 +88,8 @@ def test_a_new_map_breaks_the_promise_when_the_rest_no_longer_lets_the_trip_meet
 
 
 def test_replan_parameters_are_checked_by_name():
-    assert ReplanParams().to_dict() == {"method": "dpwastar", "tolerance": 0.1, "window_m": 1.0, "on_map_change": True,
-                                        "min_interval_s": 2.0, "max_replans": 8, "time_limit": 3.0}
+    assert ReplanParams().to_dict() == {"method": "dpwastar", "tolerance": 0.3, "window_m": 1.0, "on_map_change": True,
+                                        "min_interval_s": 2.0, "max_replans": 64, "time_limit": 3.0}
     for bad, what in (({"tolerance": -0.1}, "tolerance"), ({"window_m": 0}, "window_m"), ({"time_limit": 0}, "time_limit"),
                       ({"on_map_change": "yes"}, "on_map_change"), ({"max_replans": 1.5}, "max_replans"),
                       ({"method": "scott-dpwastar"}, "method")):

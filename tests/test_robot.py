@@ -370,7 +370,7 @@ def test_the_robot_measures_the_truth_at_its_true_pose_at_10_hz_and_sees_the_acc
     r = drive(scene, gmap, LINE, truth=TruthParams(events=[{"ap": 0, "kind": "off", "at_s": 2.0}]),
               emit=lambda part, msg: batches.append(msg) if part == "gain" else None)
     assert r.reached and r.sim_time_s > 3.5
-    assert {len(b["t"]) for b in batches[:-1]} == {MEASURE_BATCH} and 0 < len(batches[-1]["t"]) <= 5
+    assert {len(b["t"]) for b in batches[:-1]} == {MEASURE_BATCH} and 0 < len(batches[-1]["t"]) <= MEASURE_BATCH
     assert {b["robot"] for b in batches} == {"robot"}
     t, x, y, g = (np.concatenate([b[k] for b in batches]) for k in ("t", "x", "y", "gain_db"))
     assert t == pytest.approx(np.arange(len(t)) / 10, abs=1e-6)        # 10 Hz of simulated time, from the start

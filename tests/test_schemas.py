@@ -91,6 +91,9 @@ def test_plan_params_parse_every_field():
     assert q.request == PlanRequest((-2.5, -1.0), (2.5, 4.5), 0.7,
                                     (FocusArea(0, 1, 0.5), FocusArea(1, 2, 0.8)), {"lambda": 0.2})
     assert schemas.parse_plan_params({"start": "0,0", "goal": "1,1", "gain": "0"}, "astar").method == "astar"
+    replan = schemas.parse_plan_params({"start": "0,0", "goal": "1,1", "gain": "0.5", "surplus": "-1.5",
+                                        "map": "ab12"}, "dpwastar")
+    assert replan.request.surplus == -1.5 and replan.map_version == "ab12" and q.map_version is None
 
 
 @pytest.mark.parametrize("params, code, text", [

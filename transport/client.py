@@ -129,14 +129,17 @@ class Client:
     # -- the planner ------------------------------------------------------
     def submit(self, scene: str, start, goal, threshold: float, method: str | None = None, *, focus=None,
                params: dict | None = None, wait: bool = False, request_id: str | None = None,
-               surplus: float = 0.0) -> dict:
+               surplus: float = 0.0, map_version: str | None = None) -> dict:
         """Query the plan key: a job handle, or with `wait` the result if it came within the planner's wait.
         `request_id` (default: a fresh one) makes a repeated submit return the same job; `surplus`: the
-        credit of a trip's rest (PlanRequest.surplus)."""
+        credit of a trip's rest (PlanRequest.surplus); `map_version`: plan on that map, not the planner's
+        current one (stale_map when the planner can no longer get it)."""
         p = {"start": point_param(start), "goal": point_param(goal), "threshold": repr(float(threshold)),
              "client": self.name, "request_id": request_id or new_request_id(self.name)}
         if surplus:
             p["surplus"] = repr(float(surplus))
+        if map_version:
+            p["map"] = map_version
         if method:
             p["method"] = method
         if focus:
@@ -243,7 +246,7 @@ class Client:
 
     def plan(self, scene: str, start, goal, threshold: float, method: str | None = None, *, focus=None,
              params: dict | None = None, on_progress=None, request_id: str | None = None,
-             reconnect_s: float = 15.0, surplus: float = 0.0) -> dict:
+             reconnect_s: float = 15.0, surplus: float = 0.0, map_version: str | None = None) -> dict:
         """Submit and follow to the end: the job's result message (state done, failed or cancelled).
 
         Asks the planner to wait, so a job that ends within its wait comes back in one round trip.
@@ -261,7 +264,7 @@ class Client:
         while True:  # the same request id each time: a submit that did arrive is not made twice
             try:
                 msg = self.submit(scene, start, goal, threshold, method, focus=focus, params=params, wait=True,
-                                  request_id=request_id, surplus=surplus)
+                                  request_id=request_id, surplus=surplus, map_version=map_version)
                 break
             except Unavailable as e:
                 if e.code not in ("unavailable", "unreachable") or time.monotonic() + backoff > give_up:

@@ -8,17 +8,23 @@ A seed draws the truth's shadowing field and its measurement noise.  Feasibility
 on the truth as it is after the failure (its levels under the prior's normalization), from the waypoint
 where the robot was when the AP went off, with the trip's experienced surplus up to there (what the record's
 measurements give): a trip that cannot meet G whatever it does from there is not counted against the goal.
+The same search on the twin's best knowledge -- the prior with that access point off (common/twin/aps.py),
+no shadowing -- says whether a twin that knows of the failure, and nothing else, could plan a rest at all.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
+from common.dtmap import gainmap_from_db
 from common.gainmap import GainMap
 from common.planners import PlanRequest, plan
 from common.propagation import multiwall
 from common.robot.result import nearest_free
 from common.scenes import Scene
+from common.twin.aps import predicted_db
 from common.twin.replan import passed, surplus
 from common.twin.truth import RadioTruth, TruthParams
 
@@ -62,10 +68,15 @@ def feasible_after(scene: Scene, prior: GainMap, truth: dict, at_s: float, measu
     trip = passed(prior, x, y, db, radio.norm)
     here = prior.point(*trip.cells[-1])
     S = surplus(trip.levels, threshold)
-    res = plan(radio.truth_map(at_s), "dpwastar", PlanRequest(here, tuple(goal), threshold, surplus=S,
-                                                              params={"time_limit": 60}))
+    request = PlanRequest(here, tuple(goal), threshold, surplus=S, params={"time_limit": 60})
+    res = plan(radio.truth_map(at_s), "dpwastar", request)
+    on = [all(e["ap"] != k for e in events if e["kind"] == "off") for k in range(len(scene.access_points))]
+    twin = gainmap_from_db(predicted_db(scene, prior, on), prior.free, resolution=prior.resolution,
+                           origin=prior.origin, name=prior.name, norm=prior.normalization)
+    known = plan(twin, "dpwastar", dataclasses.replace(request, params={"time_limit": 20}))
     return {"feasible": res.path is not None, "from": list(here), "surplus": S, "length": res.length,
-            "reason": res.reason}
+            "reason": res.reason, "twin_feasible": known.path is not None, "twin_length": known.length,
+            "twin_reason": known.reason}
 
 
 def figure(prior: GainMap, calibrated: GainMap, drive: dict, path, title: str = ""):

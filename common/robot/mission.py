@@ -45,7 +45,8 @@ from common.twin.truth import RadioTruth
 Emit = Callable[[str, dict], None]
 COLLISION_GAP = 0.5   # s without touching a body before touching it again is a new collision
 PROGRESS_PERIOD = 1.0  # s between progress messages
-MEASURE_BATCH = 5      # measurements per "gain" message: 0.5 s of simulated time at GAIN_HZ
+MEASURE_BATCH = 3      # measurements per "gain" message: 0.3 s of simulated time at GAIN_HZ (the twin judges
+                       # its access points on the newest 3: common/twin/aps.py WINDOW)
 
 
 def _ignore(part: str, msg: dict) -> None:

@@ -33,6 +33,7 @@ class PlanQuery:
     request: PlanRequest
     wait_s: float     # 0: reply with the job handle at once
     encoding: str
+    map_version: str | None = None  # plan on this gain-map version (the one the caller saw), not the current
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,9 +55,10 @@ def reply_encoding(params: dict) -> str:
 
 
 def parse_plan_params(params: dict, default_method: str) -> PlanQuery:
-    """`start=X,Y;goal=X,Y;threshold=G[;method=M][;focus=x,y,r|...][;surplus=S][;wait=true|S][;encoding=json]`.
+    """`start=X,Y;goal=X,Y;threshold=G[;method=M][;focus=x,y,r|...][;surplus=S][;map=V][;wait=true|S][;encoding=json]`.
 
-    `gain=G` is accepted for `threshold=G`; `surplus`: a trip's credit (PlanRequest.surplus).  Any other parameter is a method parameter (e.g.
+    `gain=G` is accepted for `threshold=G`; `surplus`: a trip's credit (PlanRequest.surplus); `map`: the gain-map
+    version to plan on (a robot replanning on the map it was just told of).  Any other parameter is a method parameter (e.g.
     `lambda=0.2;eps=0.1` for nwastar), validated by the method registry (common/methods.py)."""
     params = dict(params)
     if "gain" in params and "threshold" not in params:
@@ -65,7 +67,7 @@ def parse_plan_params(params: dict, default_method: str) -> PlanQuery:
         if not params.get(key):
             raise InputError("missing_param", f"parameter '{key}' is required "
                              f"(e.g. start=-2.5,-1;goal=2.5,4.5;threshold=0.7){_amp_hint(''.join(params.values()))}")
-    known = {"start", "goal", "threshold", "method", "focus", "wait", "encoding", "surplus"} | REST_PARAMS
+    known = {"start", "goal", "threshold", "method", "focus", "wait", "encoding", "surplus", "map"} | REST_PARAMS
     extra = {k: v for k, v in params.items() if k not in known}
     spec = methods.method(params.get("method") or default_method)
     typed = spec.to_wire(spec.parse(extra))  # refuses unknown parameters and bad values before a job exists
@@ -75,8 +77,8 @@ def parse_plan_params(params: dict, default_method: str) -> PlanQuery:
                           threshold=_number(params["threshold"], "threshold"), focus=focus, params=extra,
                           surplus=_number(params["surplus"], "surplus") if params.get("surplus") else 0.0)
     method = spec.name
-    return PlanQuery(method=method, request=request,
-                     wait_s=parse_wait(params.get("wait")), encoding=reply_encoding(params))
+    return PlanQuery(method=method, request=request, wait_s=parse_wait(params.get("wait")),
+                     encoding=reply_encoding(params), map_version=params.get("map") or None)
 
 
 def parse_heatmap_params(params: dict) -> HeatmapQuery:

@@ -91,14 +91,13 @@ def kernel(d, correlation_m: float, sigma_db: float) -> np.ndarray:
     return sigma_db ** 2 * np.exp(-np.asarray(d, float) / correlation_m)
 
 
-def bin_to_cells(gmap: GainMap, x, y, values):
-    """Samples binned to the cells their (x, y) fall in: (i, j, mean, count, dropped), one entry per
-    visited free cell (row-major order); samples off the map or in an obstacle are dropped.
+def on_cells(gmap: GainMap, x, y, values):
+    """Samples taken to the cells their (x, y) fall in, in order: (i, j, values) of those on free cells (off
+    the map, in an obstacle or not finite: dropped).
 
     >>> m = GainMap(1.0, (0.0, 0.0), np.array([[0.5, np.nan, 0.5]]))
-    >>> i, j, mean, n, dropped = bin_to_cells(m, [0.1, -0.2, 1.0, 2.2, 9.0], [0, 0, 0, 0.1, 0], [1, 3, 7, 5, 9])
-    >>> i.tolist(), mean.tolist(), n.tolist(), dropped
-    ([0, 2], [2.0, 5.0], [2, 1], 2)
+    >>> [a.tolist() for a in on_cells(m, [0.1, -0.2, 1.0, 2.2, 9.0], [0, 0, 0, 0.1, 0], [1, 3, 7, 5, 9])]
+    [[0, 0, 2], [0, 0, 0], [1.0, 3.0, 5.0]]
     """
     x, y, values = (np.asarray(a, float).ravel() for a in (x, y, values))
     if not len(x) == len(y) == len(values):
@@ -109,10 +108,23 @@ def bin_to_cells(gmap: GainMap, x, y, values):
     j = np.round((y - gmap.origin[1]) / gmap.resolution)
     ok = np.isfinite(values) & (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
     ok[ok] = gmap.free[j[ok].astype(int), i[ok].astype(int)]
-    cell = j[ok].astype(int) * nx + i[ok].astype(int)
-    visited, inverse, count = np.unique(cell, return_inverse=True, return_counts=True)
-    mean = np.bincount(inverse, values[ok], len(visited)) / np.maximum(count, 1)
-    return visited % nx, visited // nx, mean, count, int((~ok).sum())
+    return i[ok].astype(int), j[ok].astype(int), values[ok]
+
+
+def bin_to_cells(gmap: GainMap, x, y, values):
+    """Samples binned to the cells their (x, y) fall in: (i, j, mean, count, dropped), one entry per
+    visited free cell (row-major order); samples off the map or in an obstacle are dropped.
+
+    >>> m = GainMap(1.0, (0.0, 0.0), np.array([[0.5, np.nan, 0.5]]))
+    >>> i, j, mean, n, dropped = bin_to_cells(m, [0.1, -0.2, 1.0, 2.2, 9.0], [0, 0, 0, 0.1, 0], [1, 3, 7, 5, 9])
+    >>> i.tolist(), mean.tolist(), n.tolist(), dropped
+    ([0, 2], [2.0, 5.0], [2, 1], 2)
+    """
+    i, j, values = on_cells(gmap, x, y, values)
+    nx = gmap.shape[1]
+    visited, inverse, count = np.unique(j * nx + i, return_inverse=True, return_counts=True)
+    mean = np.bincount(inverse, values, len(visited)) / np.maximum(count, 1)
+    return visited % nx, visited // nx, mean, count, int(np.asarray(x).size - len(values))
 
 
 def calibrate(prior: GainMap, x, y, gain_db, *, correlation_m: float = DEFAULT_CORRELATION_M,

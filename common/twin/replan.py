@@ -18,6 +18,12 @@ path, judged on the new map with the surplus, no longer meets G (`promise_broken
 the last `window_m` metres driven, the experienced mean is below what the plan's map promised for the same
 waypoints by more than `tolerance` (`shortfall`).  Every replan waits `min_interval_s` (sim s) after the
 last, and a drive makes at most `max_replans`.
+
+The default tolerance, 0.3, is set against shadowing: on lab-2ap a gain of 0.1 is 1.76 dB (its prior's
+normalization spans 17.6 dB), so 4 dB of log-normal shadowing is 0.23 of gain, and the mean over a metre
+(the field decorrelates over about one) still strays by ~0.2.  With 0.1 the trigger fired on shadowing
+alone and spent the drive's replans before anything had changed (benchmarks/replan.py, seed 0: 8 of 8
+before the failure); an access point off drops the readings by 18 dB median (1.0 of gain) on its route.
 """
 
 from __future__ import annotations
@@ -52,13 +58,14 @@ class ReplanParams(Params):
 
     method: str = param("dpwastar", "the planner's method for a new plan (a solver method)",
                         choices=methods.names("solver"))
-    tolerance: float = param(0.1, "a shortfall: the experienced mean below the plan's promise by more than this",
+    tolerance: float = param(0.3, "a shortfall: the experienced mean below the plan's promise by more than this",
                              lo=0.0, hi=1.0, unit="gain")
     window_m: float = param(1.0, "the driven stretch a shortfall is judged over", lo=0.0, lo_open=True, hi=100.0,
                             unit="m")
     on_map_change: bool = param(True, "replan when a new map version breaks the plan's promise")
     min_interval_s: float = param(2.0, "simulated time between replans", lo=0.0, hi=3600.0, unit="s")
-    max_replans: int = param(8, "replans in one drive at most", lo=0, hi=64)
+    max_replans: int = param(64, "replans in one drive at most (a calibrating twin makes a new map every 2 s: "
+                             "a tight plan is replanned about as often, as Nav2 replans at 1 Hz)", lo=0, hi=256)
     time_limit: float = param(3.0, "a new plan's budget (DP-WA*'s time_limit): the robot drives on meanwhile, "
                               "so a path found within it is taken even when not yet proven optimal",
                               lo=0.0, lo_open=True, hi=120.0, unit="s")

@@ -4,7 +4,7 @@
 
 - `prior`: the twin's map (the gain map the robot world was built from), whatever backend made it;
 - delta(t): what the events active at sim time t change (an access point switched off, moved, or its
-  power changed), from the fast model backend (common/propagation/multiwall.py) as the difference
+  power changed), from the fast model backend (common/twin/model.py) as the difference
   (model map of the scene changed by those events) - (model map of the scene as is), each the best
   server's path gain max_k(PG_k + P_k) - P_ref with the scene's own reference power P_ref = max_k P_k
   (so "+6 dB on the only access point" is +6 dB everywhere, and "off" removes it: with none left the
@@ -27,25 +27,23 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-import threading
 from typing import ClassVar
 
 import numpy as np
 from scipy.signal import fftconvolve
 
-from common.dtmap import best_server_db, gainmap_from_db, normalization
+from common.dtmap import gainmap_from_db, normalization
 from common.errors import InputError
 from common.gainmap import GainMap
 from common.params import Params, param
-from common.propagation import multiwall
 from common.robot.result import nearest_free
 from common.scenes import Scene
+from common.twin.model import best_db
 
 FLOOR_DB = -120.0   # what the receiver reads with no access point on: its noise floor (-100 dBm at 20 dBm sent)
 KINDS = ("off", "move", "power")
 MAX_EVENTS = 16
 MAX_DELTA_DB = 60.0
-MODEL_CACHE = 32    # per-access-point model maps kept (a floor's takes ~1 s to compute)
 _EVENT_KEYS = ("ap", "kind", "at_s", "at_fraction", "to", "delta_db")
 
 
@@ -256,12 +254,7 @@ class RadioTruth:
         reference = max(a["power_dbm"] for a in aps)
 
         def best() -> np.ndarray:
-            k = [i for i in range(len(aps)) if on[i]]
-            if not k:
-                return np.full(self.prior.shape, -np.inf)
-            powers = [aps[i]["power_dbm"] for i in k]
-            per_ap = np.stack([_model_db(scene, i, *aps[i]["position"]) for i in k])
-            return best_server_db(per_ap, powers) + max(powers) - reference
+            return best_db(scene, [a | {"index": i} for i, a in enumerate(aps) if on[i]], reference, self.prior.shape)
 
         times, deltas, states = [], [np.zeros(self.prior.shape)], [[dict(a) for a in aps]]
         base = best() if events else None
@@ -325,22 +318,3 @@ class RadioTruth:
                                name=self.prior.name, access_points=tuple(self._aps[k]), norm=self.norm)
         return gmap.replace(source={"kind": "truth", "by": "the robot simulator", "t": t, "prior": self.prior.version,
                                     "prior_source": self.prior.source, "params": self.params.to_dict()})
-
-
-_models: dict = {}
-_models_lock = threading.Lock()
-
-
-def _model_db(scene: Scene, index: int, x: float, y: float) -> np.ndarray:
-    """The model backend's (ny, nx) path gain [dB] of access point `index` placed at (x, y), cached."""
-    key = (scene.content_hash(), index, x, y)
-    with _models_lock:
-        if key in _models:
-            return _models[key]
-    moved = scene.move_access_point(index, x, y)
-    db = multiwall.path_gain_db(dataclasses.replace(moved, access_points=(moved.access_points[index],)))[0]
-    with _models_lock:
-        _models[key] = db
-        while len(_models) > MODEL_CACHE:
-            del _models[next(iter(_models))]
-    return db

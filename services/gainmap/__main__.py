@@ -14,7 +14,11 @@ the way the prior was made — its `source`: backend and sample count — unless
 --backend / --samples (env SCOTT_DT_BACKEND, SCOTT_DT_SAMPLES) say otherwise, and cached on
 disk by content hash.  An update that changes nothing keeps the map and its version.
 
-Measurements (common/twin/calibrate.py): the newest MAX_SAMPLES samples are kept (older ones go first:
+Measurements: every batch first updates which access points the twin believes on (common/twin/aps.py,
+judged on the newest few readings); a change of that state is a new world: the measurements before it are
+dropped, the base map becomes the prior with those access points off, and a recalibration runs at once (not
+after CALIBRATE_EVERY_S), so the planner hears of a failed access point within a batch.  The base map is then
+kriged with the measurements kept (common/twin/calibrate.py): the newest MAX_SAMPLES samples are kept (older ones go first:
 the newest describe the world as it is now); 5,000 samples bound a calibration to at most 5,000 cells
 (one drive's ~120 cells take 30 ms, all 3,845 free cells of the lab 4 s on two shared cores).  A batch
 asks for a recalibration; batches that arrive within CALIBRATE_EVERY_S of the last one are merged into
@@ -25,11 +29,13 @@ they measured the old world.  A bad batch is dropped and counted (health `refuse
 1st, 2nd, 4th, 8th, ... of them.
 --no-calibrate (env SCOTT_DT_CALIBRATE=false) keeps the prior whatever is measured: a twin that does not
 learn (benchmarks/replan.py's stale map); the batches are still checked, and dropped.
-Health details: map_version, prior_version, measurements, scene_hash, map_source, and the recipe updates use.
+Health details: map_version, prior_version, measurements, scene_hash, access_points_off, map_source, and the
+recipe updates use.
 """
 
 import argparse
 import concurrent.futures
+import dataclasses
 import logging
 import os
 import sys
@@ -39,10 +45,11 @@ import time
 import numpy as np
 
 from common import keys, schemas
-from common.dtmap import default_gainmap, recipe, updated_gainmap
+from common.dtmap import default_gainmap, gainmap_from_db, recipe, updated_gainmap
 from common.errors import InputError
 from common.propagation import BACKENDS, sionna_rt
 from common.scenes import load_scene
+from common.twin.aps import WINDOW, estimate, names_off, predicted_db
 from common.twin.calibrate import calibrate, uncalibrated, uncertainty_msg
 from services._runtime import REFUSED, Service, base_parser, guard, msg_reply, put_msg, refuse, signed_reply
 
@@ -72,6 +79,8 @@ class SceneMap:
         self.scene = load_scene(scene)
         self.prior = default_gainmap(scene)
         self.backend, self.samples = recipe(self.prior, backend, samples)
+        self.on = (True,) * len(self.scene.access_points)  # the access points the twin believes on
+        self.base = self.prior                              # the prior with those off switched off
         self.cal = uncalibrated(self.prior)
         self.max_samples = max_samples
         self.measured = np.empty((0, 3))  # x, y, gain_db
@@ -101,16 +110,51 @@ class SceneMap:
             self.measured = np.vstack([self.measured, np.column_stack([x, y, gain_db])])[-self.max_samples:]
             return len(self.measured)
 
-    def recalibrate(self) -> bool:
-        """The prior calibrated by the measurements kept; True when the map changed."""
+    def observe(self) -> bool:
+        """Judge which access points are on from the newest measurements; True when that changed (the
+        measurements before the newest few are then dropped: they measured another world).
+
+        >>> state = SceneMap("lab-2ap")
+        >>> off = predicted_db(state.scene, state.prior, [True, False])
+        >>> j, i = np.unravel_index(np.nanargmax(state.prior.gain_db - off), off.shape)  # where ap1 serves most
+        >>> x, y = state.prior.point(i, j)
+        >>> state.add([x] * 3, [y] * 3, [off[j, i]] * 3), state.observe(), state.on
+        (3, True, (True, False))
+        >>> state.base.source["access_points_off"], state.recalibrate(), state.gmap.source["access_points_off"]
+        (['ap1'], True, ['ap1'])
+        """
         with self.lock:
             x, y, gain_db = self.measured.T
-        return self._adopt(calibrate(self.prior, x, y, gain_db))
+            on = estimate(self.scene, self.prior, x, y, gain_db, self.on)
+        if on == self.on:
+            return False
+        base = gainmap_from_db(predicted_db(self.scene, self.prior, on), self.prior.free,
+                               resolution=self.prior.resolution, origin=self.prior.origin, name=self.prior.name,
+                               access_points=self.prior.access_points, norm=self.prior.normalization)
+        base = self.prior if all(on) else base.replace(source={
+            **(self.prior.source or {}), "prior_version": self.prior.version,
+            "access_points_off": names_off(self.scene, on)})
+        with self.lock:  # the state, its base map and the measurements of the new world change together
+            self.on, self.base, self.measured = on, base, self.measured[-WINDOW:]
+        log.info("the measurements say access points %s are off", names_off(self.scene, on) or "none")
+        return True
+
+    def recalibrate(self) -> bool:
+        """The base map calibrated by the measurements kept; True when the map changed."""
+        with self.lock:
+            (x, y, gain_db), base = self.measured.T, self.base
+        cal = calibrate(base, x, y, gain_db)
+        if base is not self.prior:
+            cal = dataclasses.replace(cal, gmap=cal.gmap.replace(source={
+                **cal.gmap.source, "prior_version": self.prior.version,
+                "access_points_off": base.source["access_points_off"]}))
+        return self._adopt(cal)
 
     def reset(self) -> bool:
-        """Forget the measurements: the prior again; True when the map changed."""
+        """Forget the measurements: the prior again, every access point on; True when the map changed."""
         with self.lock:
             self.measured = np.empty((0, 3))
+            self.on, self.base = (True,) * len(self.scene.access_points), self.prior
         return self._adopt(uncalibrated(self.prior))
 
     def _adopt(self, cal) -> bool:
@@ -121,6 +165,7 @@ class SceneMap:
     def details(self) -> dict:
         return {"map_version": self.gmap.version, "prior_version": self.prior.version,
                 "measurements": len(self.measured), "scene_hash": self.scene.content_hash(),
+                "access_points_off": names_off(self.scene, self.on),
                 "map_source": self.gmap.source, "update_backend": self.backend, "update_samples": self.samples}
 
 
@@ -132,7 +177,7 @@ class GainmapService:
         # one recomputation at a time, in order: the last put wins
         self.worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="recompute")
         self.pending, self.last_calibration, self.bad_batches = False, -CALIBRATE_EVERY_S, 0
-        self.lock = threading.Lock()
+        self.lock, self.now = threading.Lock(), threading.Event()
         self.svc.serve(self.map_key, self.current_map)
         self.svc.serve(self.config_key, self.scene_info, max_payload=MAX_UPDATE_BYTES)
         self.sub = self.svc.session.declare_subscriber(self.config_key, guard(self.on_config, "a scene update"))
@@ -180,6 +225,8 @@ class GainmapService:
         if not self.args.calibrate:
             return
         self.state.add(m.x, m.y, m.gain_db)
+        if self.state.observe():
+            self.now.set()  # a new world: recalibrate without waiting
         with self.lock:
             if self.pending:
                 return  # the next recalibration takes this batch too
@@ -189,9 +236,10 @@ class GainmapService:
     def recalibrate(self):
         with self.lock:
             wait = self.last_calibration + CALIBRATE_EVERY_S - time.monotonic()
-        time.sleep(max(0.0, wait))  # batches arriving meanwhile join this recalibration
+        self.now.wait(max(0.0, wait))  # batches arriving meanwhile join this recalibration
         with self.lock:
             self.pending, self.last_calibration = False, time.monotonic()
+            self.now.clear()
         self.change(self.state.recalibrate, "a recalibration")
 
     def change(self, step, what: str):

@@ -83,7 +83,7 @@ class PlannerService:
         held = request_id and self.jobs.find(client, request_id)
         if held:  # a retried submit: the same job, whatever changed since
             return self.answer(query, params, held, q.wait_s)
-        gmap = self.maps.current()
+        gmap = self.maps.get(q.map_version) if q.map_version else self.maps.current()
         gmap.snap(*q.request.start, what="start")
         gmap.snap(*q.request.goal, what="goal")
         schemas.focus_on_map(gmap, q.request.focus)  # refused here, not after the job is accepted

@@ -4,7 +4,9 @@ navigate message: common/twin/replan.py ReplanParams).
 The drive job's loop calls `tick()` a few times a second of wall time.  From the mission's measurements it
 keeps the trip's accounting (the waypoints passed, their experienced levels, the surplus S) and asks
 `common.twin.replan` whether to replan: a new map version (dt/<scene>/gainmap, the service's MapFollower)
-that breaks the current path's promise, or a shortfall of the experienced gain against it.  A replan is a
+that breaks the current path's promise, or a shortfall of the experienced gain against it.  A map on which
+the twin believes a different set of access points off (common/twin/aps.py) is judged at once, without
+waiting min_interval_s: the world changed, and the robot should not drive on into where it went dark.  A replan is a
 plan on the planner key (transport/client.py, signed replies) from the waypoint the robot is at, to the
 drive's goal, with the drive's G and PlanRequest.surplus = S; it runs in a thread of its own, and the robot
 keeps driving its current path meanwhile.  The new path, joined where the robot is by then
@@ -33,6 +35,11 @@ log = logging.getLogger("scott-dt")
 JOIN_MARGIN_M = 0.3  # how much further than it drove during the plan the robot may be along the new path
 
 
+def off(gmap) -> list:
+    """The access points a map's twin believes off (the gain-map service's calibration says so in `source`)."""
+    return (gmap.source or {}).get("access_points_off") or []
+
+
 class Replanner:
     """One drive's replanning; `records` is the drive result's `replans` (at most max_replans entries)."""
 
@@ -46,6 +53,7 @@ class Replanner:
         self.records: list[dict] = []
         self.lock = threading.Lock()
         self.busy, self.closed, self.last_t = False, False, -np.inf
+        self.judged_off = off(self.maps.current())  # the access points off on the last map a replan was judged on
         self._follow(path, self.maps.current())
 
     def _follow(self, path, gmap) -> None:
@@ -55,9 +63,11 @@ class Replanner:
 
     def tick(self) -> None:
         """Replan when the trip calls for it (not while a replan is in flight, not too soon after the last)."""
-        p, m = self.params, self.mission
+        p, m, gmap = self.params, self.mission, self.maps.current()
+        new_world = off(gmap) != self.judged_off  # the twin found an access point off (or back on): at once, once
         with self.lock:
-            if self.busy or self.closed or len(self.records) >= p.max_replans or m.t - self.last_t < p.min_interval_s:
+            if self.busy or self.closed or len(self.records) >= p.max_replans or \
+                    (m.t - self.last_t < p.min_interval_s and not new_world):
                 return
         samples = m.samples()
         if not samples:
@@ -65,7 +75,7 @@ class Replanner:
         t, x, y, db = (np.asarray(c) for c in zip(*samples))
         trip = passed(self.world.gmap, x, y, db, m.truth.norm)
         S, here = surplus(trip.levels, self.threshold), tuple(int(v) for v in trip.cells[-1])
-        why, gmap = None, self.maps.current()
+        why = None
         if p.on_map_change and gmap.version != self.plan_map.version:
             rest = rest_of_path(self.cells, here)
             if promise_broken(gmap.level[rest[:, 1], rest[:, 0]], S, self.threshold):
@@ -75,11 +85,12 @@ class Replanner:
             why = "shortfall"
         if why is None:
             return
-        record = {"t": round(float(t[-1]), 4), "why": why, "map_version": gmap.version, "surplus": S,
+        record = {"t": round(float(t[-1]), 4), "why": why, "map_version": gmap.version, "access_points_off": off(gmap),
+                  "surplus": S,
                   "from": [round(v, 5) for v in self.world.gmap.point(*here)], "waypoints": len(trip),
                   "plan_s": None, "adopted_t": None, "path": None, "job": None, "optimal": None}
         with self.lock:
-            self.busy, self.last_t = True, m.t
+            self.busy, self.last_t, self.judged_off = True, m.t, off(gmap)
             self.records.append(record)
         threading.Thread(target=self._replan, args=(record, gmap), name=f"replan-{self.robot_id}",
                          daemon=True).start()
@@ -91,7 +102,8 @@ class Replanner:
             budget = {"time_limit": self.params.time_limit} if any(p.name == "time_limit" for p in spec.parameters) \
                 else None
             msg = self.client.plan(self.scene, record["from"], self.goal, self.threshold, self.params.method,
-                                   params=budget, surplus=record["surplus"], reconnect_s=2.0)
+                                   params=budget, surplus=record["surplus"], reconnect_s=2.0,
+                                   map_version=record["map_version"])  # the map that called for it
             record["plan_s"], record["job"] = round(time.perf_counter() - t0, 4), msg.get("job")
             result = msg.get("result") or {}
             record["optimal"] = result.get("optimal")  # False: the budget's best path, not proven

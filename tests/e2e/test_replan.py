@@ -1,5 +1,6 @@
 """The plan follows, on the real system (router and services through the launcher, scene lab-2ap): a drive of
-DP-WA*'s path1 whose serving access point goes off a third of the way, replanning on the calibrated map."""
+DP-WA*'s path1 whose serving access point goes off a third of the way, replanning on the calibrated map: the
+twin finds the access point off, the robot replans on that map version at once, and is told that no rest meets G."""
 
 import threading
 
@@ -50,7 +51,15 @@ def test_a_drive_whose_access_point_goes_off_replans_with_the_trips_surplus_and_
     adopted = [r for r in replans if r["adopted_t"] is not None]
     assert adopted and all(r["why"] in ("map_changed", "shortfall") for r in replans), replans
     off = drive["measurements"]["truth"]["events"][0]["at_s"]
-    assert any(r["t"] >= off for r in adopted)  # a replan after the failure
+    # the twin learns that ap1 went off within a few batches, and the robot replans on that map at once
+    after = next(r for r in replans if r["t"] >= off)
+    assert after["why"] == "map_changed" and after["access_points_off"] == ["ap1"] and after["t"] - off < 3.0, after
+    # planned on the map that called for it (map=V), even if the planner had not heard of it yet
+    result = client.get_one(f"{keys.job(SCENE, after['job'], 'result')}?wait=8")
+    assert result["result"]["map_version"] == after["map_version"]
+    # at G = 0.7 no rest meets G once ap1 is off (benchmarks/results/replan.md): said, and the robot drives on
+    assert result["result"]["path"] is None and after["error"].startswith("no_path: no new path"), after
+    assert drive["reached"]
     with lock:
         whys = [(m["why"], m["replan"]) for m in heard]
     assert whys[0] == ("start", 0) and whys[1:] == [(r["why"], k + 1) for k, r in enumerate(replans)
