@@ -38,8 +38,8 @@ from common.gainmap import GainMap
 from common.scenes import Scene
 from common.twin.calibrate import on_cells
 from common.twin.model import best_db
+from common.twin.truth import FLOOR_DB
 
-FLOOR_DB = -120.0     # a receiver's reading with nothing on (truth.py's floor)
 WINDOW = 3            # newest measurements a state is judged on
 RATIO = 4.0           # E(current) / E(new) at least
 OFF_ERROR_DB2 = 144.0  # E(current) at least to believe an access point off: (12 dB)^2, 3 x the default 4 dB shadowing
