@@ -18,13 +18,12 @@ import dataclasses
 
 import numpy as np
 
-from common.dtmap import gainmap_from_db
 from common.gainmap import GainMap
 from common.planners import PlanRequest, plan
 from common.propagation import multiwall
 from common.robot.result import nearest_free
 from common.scenes import Scene
-from common.twin.aps import predicted_db
+from common.twin.aps import predicted_map
 from common.twin.replan import passed, surplus
 from common.twin.truth import RadioTruth, TruthParams
 
@@ -71,9 +70,7 @@ def feasible_after(scene: Scene, prior: GainMap, truth: dict, at_s: float, measu
     request = PlanRequest(here, tuple(goal), threshold, surplus=S, params={"time_limit": 60})
     res = plan(radio.truth_map(at_s), "dpwastar", request)
     on = [all(e["ap"] != k for e in events if e["kind"] == "off") for k in range(len(scene.access_points))]
-    twin = gainmap_from_db(predicted_db(scene, prior, on), prior.free, resolution=prior.resolution,
-                           origin=prior.origin, name=prior.name, norm=prior.normalization)
-    known = plan(twin, "dpwastar", dataclasses.replace(request, params={"time_limit": 20}))
+    known = plan(predicted_map(scene, prior, on), "dpwastar", dataclasses.replace(request, params={"time_limit": 20}))
     return {"feasible": res.path is not None, "from": list(here), "surplus": S, "length": res.length,
             "reason": res.reason, "twin_feasible": known.path is not None, "twin_length": known.length,
             "twin_reason": known.reason}

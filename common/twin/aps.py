@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.dtmap import gainmap_from_db
 from common.gainmap import GainMap
 from common.scenes import Scene
 from common.twin.calibrate import on_cells
@@ -66,6 +67,25 @@ def predicted_db(scene: Scene, prior: GainMap, on) -> np.ndarray:
     b_on = best_db(scene, [a for a, o in zip(aps, on) if o], reference, prior.shape)
     b_all = best_db(scene, aps, reference, prior.shape)
     return np.maximum(prior.gain_db + b_on - b_all, FLOOR_DB)
+
+
+def predicted_map(scene: Scene, prior: GainMap, on) -> GainMap:
+    """m_on as a map on the prior's grid and normalization, its `source` naming the access points off and the
+    prior's version; the prior itself when every access point is on.
+
+    >>> from common.dtmap import default_gainmap
+    >>> from common.scenes import load_scene
+    >>> s, prior = load_scene("lab-2ap"), default_gainmap("lab-2ap")
+    >>> predicted_map(s, prior, [True, True]) is prior, predicted_map(s, prior, [True, False]).source["access_points_off"]
+    (True, ['ap1'])
+    """
+    if all(on):
+        return prior
+    gmap = gainmap_from_db(predicted_db(scene, prior, on), prior.free, resolution=prior.resolution,
+                           origin=prior.origin, name=prior.name, access_points=prior.access_points,
+                           norm=prior.normalization)
+    return gmap.replace(source={**(prior.source or {}), "prior_version": prior.version,
+                                "access_points_off": names_off(scene, on)})
 
 
 def estimate(scene: Scene, prior: GainMap, x, y, z, current) -> tuple[bool, ...]:

@@ -45,11 +45,11 @@ import time
 import numpy as np
 
 from common import keys, schemas
-from common.dtmap import default_gainmap, gainmap_from_db, recipe, updated_gainmap
+from common.dtmap import default_gainmap, recipe, updated_gainmap
 from common.errors import InputError
 from common.propagation import BACKENDS, sionna_rt
 from common.scenes import load_scene
-from common.twin.aps import WINDOW, estimate, names_off, predicted_db
+from common.twin.aps import WINDOW, estimate, names_off, predicted_map
 from common.twin.calibrate import calibrate, uncalibrated, uncertainty_msg
 from services._runtime import REFUSED, Service, base_parser, guard, msg_reply, put_msg, refuse, signed_reply
 
@@ -115,6 +115,7 @@ class SceneMap:
         measurements before the newest few are then dropped: they measured another world).
 
         >>> state = SceneMap("lab-2ap")
+        >>> from common.twin.aps import predicted_db
         >>> off = predicted_db(state.scene, state.prior, [True, False])
         >>> j, i = np.unravel_index(np.nanargmax(state.prior.gain_db - off), off.shape)  # where ap1 serves most
         >>> x, y = state.prior.point(i, j)
@@ -128,12 +129,7 @@ class SceneMap:
             on = estimate(self.scene, self.prior, x, y, gain_db, self.on)
         if on == self.on:
             return False
-        base = gainmap_from_db(predicted_db(self.scene, self.prior, on), self.prior.free,
-                               resolution=self.prior.resolution, origin=self.prior.origin, name=self.prior.name,
-                               access_points=self.prior.access_points, norm=self.prior.normalization)
-        base = self.prior if all(on) else base.replace(source={
-            **(self.prior.source or {}), "prior_version": self.prior.version,
-            "access_points_off": names_off(self.scene, on)})
+        base = predicted_map(self.scene, self.prior, on)
         with self.lock:  # the state, its base map and the measurements of the new world change together
             self.on, self.base, self.measured = on, base, self.measured[-WINDOW:]
         log.info("the measurements say access points %s are off", names_off(self.scene, on) or "none")
